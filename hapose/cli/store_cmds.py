@@ -19,7 +19,7 @@ def preprocess(
     config: str = typer.Option("paper", "--config", "-c", help="Preset name (paper, fast) or YAML file."),
     workers: Optional[int] = typer.Option(None, "--workers", "-w", min=1, help="Local dask workers; default all cores."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Use an existing dask cluster, tcp://HOST:PORT."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a store written with another config."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Rebuild the named sequences; a store of another config is replaced whole."),
     skip_bad_scans: bool = typer.Option(False, "--skip-bad-scans", help="Record broken scans as missing instead of failing."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),

@@ -87,7 +87,9 @@ class StoreWriter:
         path = local_path(self.location)
         if path is not None and path.exists() and not path.is_dir():
             raise StoreError(f"{path} is a file; a store is a directory")
-        if overwrite:
+        self.overwrite = overwrite
+        if overwrite and not self._same_config_store(store):
+            # Another config (or schema, or not a store at all): the store is replaced whole.
             self.root = zarr.open_group(store, mode="w")
             self._init_attrs()
             return
@@ -116,6 +118,22 @@ class StoreWriter:
                 "write to a new store or pass --overwrite to replace it"
             )
         self._remove_partial_files()
+
+    def _same_config_store(self, store) -> bool:
+        """Whether ``store`` is a hapose store of this schema and config (then ``overwrite``
+        replaces only the sequences written again, and the others are kept)."""
+        import zarr
+
+        try:
+            attrs = dict(zarr.open_group(store, mode="r").attrs)
+        except Exception:
+            return False
+        meta = attrs.get("hapose", {})
+        return (
+            meta.get("format") == FORMAT_NAME
+            and meta.get("schema_version") == SCHEMA_VERSION
+            and attrs.get("config_fingerprint") == self.fingerprint
+        )
 
     def _init_attrs(self) -> None:
         self.root.attrs.update(
@@ -158,6 +176,9 @@ class StoreWriter:
             StoreMismatchError: the store holds this sequence built from other source files.
         """
         entry = self.sequences.get(meta.name)
+        if entry is not None and self.overwrite:
+            # Rebuilt from scratch; _create_sequence replaces the group.
+            entry = None
         if entry is not None and entry.get("source_fingerprint") != meta.source_fingerprint:
             raise StoreMismatchError(
                 f"sequence {meta.name} in {self.location} was built from other source files "

@@ -114,6 +114,21 @@ def test_other_source_refused(tmp_path):
     )
 
 
+def test_overwrite_with_the_same_config_replaces_only_the_sequences_written_again(tmp_path):
+    cfg = tiny_config()
+    kept = fill(tmp_path, cfg, meta(name="00"), np.random.default_rng(0))
+    fill(tmp_path, cfg, meta(name="01"), np.random.default_rng(1))
+    other = SequenceMeta(**{**meta(name="01").__dict__, "source_fingerprint": "sha256:changed"})
+    w = StoreWriter(tmp_path, cfg, overwrite=True)
+    assert w.plan_sequence(other) == [0, 1, 2]
+    entry = w.sequences["01"]
+    assert entry["source_fingerprint"] == "sha256:changed" and not entry["complete"]
+    ps = PoseStore(tmp_path)
+    assert ps.complete_sequences == ["00"]
+    for i, r in kept.items():
+        np.testing.assert_array_equal(ps.sequence("00").points[i], r.points)
+
+
 def test_complete_sequence_is_skipped_and_partial_resumes(tmp_path):
     cfg = tiny_config(S=2)
     m = meta(7)
