@@ -21,11 +21,19 @@ train:
   batch_size: 4
   lr: 0.001
   warmup_steps: 100
+  # Batches of 4 make the weights jitter: the predicted scale of a window moved by up to 2x between
+  # checkpoints 250 steps apart. Validation and prediction use the weights' moving average.
+  ema_decay: 0.998
   num_workers: 2
   log_every: 20
   val_every: 250
   checkpoint_every: 250
   val_windows: 50
+  loss:
+    # The paper weighs both terms 1 (paper.yaml keeps that). At this preset's error levels the
+    # translation term (m^2) outweighs the geodesic (rad) about 50x and a 30-minute run leaves
+    # rotation at the identity guess; 10x gives rotation a share of the gradient.
+    beta: 10.0
   augment:
     strides: [1, 2]
     # A random yaw per window removes the forward-driving prior; worth it with a GPU's budget

@@ -184,13 +184,23 @@ def file_sha256(path: Path) -> str:
 
 
 def load_model(ckpt: dict, device: str = "cpu"):
-    """The network of a loaded checkpoint, weights in place, in eval mode."""
+    """The network of a loaded checkpoint, weights in place (the moving average when the run kept
+    one), in eval mode."""
     from hapose.model.config import ModelConfig
     from hapose.pipelines.train import build_model
 
     model = build_model(ModelConfig.model_validate(ckpt["config"]["model"])).to(device)
-    model.load_state_dict(ckpt["model"])
+    model.load_state_dict(inference_weights(ckpt))
     return model.eval()
+
+
+def inference_weights(ckpt: dict) -> dict:
+    """The state dict to predict with: the EMA weights when the run kept them, else the raw ones."""
+    ema = ckpt.get("ema")
+    if not ema:
+        return ckpt["model"]
+    # AveragedModel keeps the network under "module." plus its own update counter.
+    return {k[len("module."):]: v for k, v in ema.items() if k.startswith("module.")}
 
 
 class _ScanReader:

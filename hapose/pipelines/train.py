@@ -49,6 +49,10 @@ class TrainConfig(StrictModel):
     warmup_steps: int = Field(1_000, ge=0)
     min_lr_ratio: float = Field(0.05, ge=0, le=1)
     grad_clip: float = Field(1.0, gt=0)
+    ema_decay: float = Field(
+        0.0, ge=0, lt=1,
+        description="exponential moving average of the weights, used for validation and prediction; 0 = off",
+    )
     amp: bool = True
     seed: int = 0
     num_workers: int = Field(4, ge=0)
@@ -295,6 +299,13 @@ def run_train(
     use_amp = tcfg.amp and device == "cuda"
     amp_dtype = torch.bfloat16 if use_amp and torch.cuda.is_bf16_supported() else torch.float16
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
+    # Small CPU batches make the weights jitter from step to step (the predicted scale of a window
+    # moved by a factor of 2 between checkpoints): validation and prediction use an average.
+    ema = None
+    if tcfg.ema_decay:
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(tcfg.ema_decay))
 
     step = 0
     if resume:
@@ -308,6 +319,8 @@ def run_train(
         if ckpt["store_fingerprint"] != store.fingerprint:
             raise HaposeError(f"{last} was trained on another store (fingerprint differs from {store_location}); resume on the same store")
         model.load_state_dict(ckpt["model"])
+        if ema is not None:
+            ema.load_state_dict(ckpt["ema"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["scheduler"])
         scaler.load_state_dict(ckpt["scaler"])
@@ -337,6 +350,7 @@ def run_train(
             "store_fingerprint": store.fingerprint,
             "step": at,
             "model": model.state_dict(),
+            "ema": ema.state_dict() if ema is not None else None,
             "optimizer": opt.state_dict(),
             "scheduler": sched.state_dict(),
             "scaler": scaler.state_dict(),
@@ -346,7 +360,7 @@ def run_train(
         _atomic_save(state, last)
 
     def validate(at: int) -> dict:
-        res = evaluate_windows(model, val_ds, device, batch_size=tcfg.batch_size, guesses=guesses)
+        res = evaluate_windows(ema.module if ema is not None else model, val_ds, device, batch_size=tcfg.batch_size, guesses=guesses)
         event = {"event": "val", "step": at, **res}
         log(event)
         return event
@@ -377,6 +391,8 @@ def run_train(
             scaler.step(opt)
             scaler.update()
             sched.step()
+            if ema is not None:
+                ema.update_parameters(model)
             step += 1
             windows_since += points.shape[0]
             loss_value = float(loss.detach())

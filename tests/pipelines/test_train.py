@@ -103,6 +103,35 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
 
 
 @pytest.mark.kitti
+def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_loads(sample_store, tmp_path):
+    from hapose.pipelines.predict import load_model
+
+    d = 0.5
+    cfg = tiny(ema_decay=d, checkpoint_every=1)
+    run = tmp_path / "ema"
+    run_train(sample_store, run, cfg, progress=False)
+    steps = [load_checkpoint(run / "checkpoints" / f"step_{s:07d}.pt") for s in (1, 2, 3, 4)]
+    w = [c["model"] for c in steps]
+    final = steps[-1]
+    for k in w[0]:
+        # The first update copies the weights, each later one blends in (1 - d) of the new ones.
+        expect = d**3 * w[0][k] + d**2 * (1 - d) * w[1][k] + d * (1 - d) * w[2][k] + (1 - d) * w[3][k]
+        torch.testing.assert_close(final["ema"]["module." + k], expect, rtol=1e-5, atol=1e-6)
+    assert any(not torch.equal(final["ema"]["module." + k], w[3][k]) for k in w[3])
+    loaded = load_model(final)
+    for k, v in loaded.state_dict().items():
+        assert torch.equal(v, final["ema"]["module." + k]), k
+
+    cut = tmp_path / "cut"
+    (cut / "checkpoints").mkdir(parents=True)
+    shutil.copy(run / "checkpoints" / "step_0000002.pt", cut / "checkpoints" / "last.pt")
+    run_train(sample_store, cut, cfg, resume=True, progress=False)
+    again = load_checkpoint(cut / "checkpoints" / "last.pt")
+    for k in final["ema"]:
+        assert torch.equal(final["ema"][k], again["ema"][k]), k
+
+
+@pytest.mark.kitti
 def test_bad_inputs(sample_store, tmp_path):
     with pytest.raises(StoreError) as exc:
         run_train(sample_store, tmp_path / "r", tiny(val_sequences=["09"]), progress=False)
