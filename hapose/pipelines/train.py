@@ -33,10 +33,12 @@ logger = logging.getLogger(__name__)
 
 
 class AugmentConfig(StrictModel):
-    """Frame skipping (a higher apparent speed) and one rotation about z per window."""
+    """Frame skipping (a higher apparent speed), one rotation about z per window, synthetic turns."""
 
     strides: tuple[int, ...] = (1, 2, 3)
     rotate_z: bool = True
+    yaw_rate: float = Field(0.0, ge=0, le=0.5, description="max synthetic turn rate (rad per scan); 0 = off")
+    yaw_fraction: float = Field(0.5, ge=0, le=1, description="share of windows given a synthetic turn")
 
 
 class TrainConfig(StrictModel):
@@ -264,6 +266,7 @@ def run_train(
     ds = WindowDataset(
         str(store_location), train_seqs, window=mcfg.window, num_points=mcfg.num_points, channels=mcfg.in_channels,
         length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed, strides=tcfg.augment.strides, rotate_z=tcfg.augment.rotate_z,
+        yaw_rate=tcfg.augment.yaw_rate, yaw_fraction=tcfg.augment.yaw_fraction,
     )
     if not ds.strides:
         longest = max(train_seqs, key=lambda s: store.sequence(s).num_scans)

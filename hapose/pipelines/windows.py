@@ -51,6 +51,33 @@ def sample_points(points: np.ndarray, num: int, rng: np.random.Generator) -> np.
     return points[np.sort(idx)]
 
 
+def apply_yaw_rate(points: np.ndarray, poses: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """Turn scan k of a window by ``omega * k`` about its z axis, points and GT alike.
+
+    A rigid change of each scan's frame, so the scans stay exactly consistent: scan k's new
+    frame k' has ``p_k' = R_k p_k`` and ``T_1_k' = T_1_k @ inv(R_k)`` (``R_0`` is the identity, so the
+    first scan and its frame are unchanged). It adds the turning windows that drives have few of.
+
+    Args:
+        points: ``(W, M, C)`` x y z, then normals in channels 3-5 when ``C >= 6``.
+        poses: ``(W, 4, 4)`` ``T_1_k``.
+        omega: radians per scan.
+
+    Returns:
+        New ``(points, poses)``.
+    """
+    points = points.copy()
+    poses = poses.copy()
+    for k in range(1, len(points)):
+        R = rotation_about_axis(np.array([0.0, 0.0, 1.0]), omega * k)
+        Rf = R.T.astype(points.dtype)
+        points[k, :, :3] = points[k, :, :3] @ Rf
+        if points.shape[-1] >= 6:
+            points[k, :, 3:6] = points[k, :, 3:6] @ Rf
+        poses[k] = poses[k] @ make_se3(R.T, np.zeros(3))
+    return points, poses
+
+
 class WindowDataset:
     """Windows of a store as ``{"points": (W, M, C) float32, "poses": (W, 4, 4) float32, ...}``.
 
@@ -66,6 +93,8 @@ class WindowDataset:
         seed: the data seed.
         strides: frame-skipping choices (augmentation); ``(1,)`` for none.
         rotate_z: apply one random rotation about z per window to points and GT alike.
+        yaw_rate: in a share ``yaw_fraction`` of the windows, turn scan k by ``omega * k`` about z
+            with ``omega`` uniform in ``[-yaw_rate, yaw_rate]`` (:func:`apply_yaw_rate`).
         specs: fixed windows instead of random ones (validation, prediction).
     """
 
@@ -81,6 +110,8 @@ class WindowDataset:
         seed: int = 0,
         strides: tuple[int, ...] = (1,),
         rotate_z: bool = False,
+        yaw_rate: float = 0.0,
+        yaw_fraction: float = 0.5,
         specs: list[WindowSpec] | None = None,
     ):
         from hapose.store import PoseStore
@@ -91,6 +122,8 @@ class WindowDataset:
         self.channels = channels
         self.seed = seed
         self.rotate_z = rotate_z
+        self.yaw_rate = yaw_rate
+        self.yaw_fraction = yaw_fraction
         self.specs = specs
         ps = PoseStore(self.location)
         self.sequences = list(sequences)
@@ -151,6 +184,8 @@ class WindowDataset:
             # Rotating every scan's sensor frame by R conjugates the relative poses.
             T = make_se3(R, np.zeros(3))
             poses = T @ poses @ inverse(T)
+        if self.yaw_rate and rng.random() < self.yaw_fraction:
+            points, poses = apply_yaw_rate(points, poses, rng.uniform(-self.yaw_rate, self.yaw_rate))
         return {
             "points": points,
             "poses": poses.astype(np.float32),

@@ -60,3 +60,42 @@ def test_rotation_about_z_moves_points_and_gt_alike(sample_store):
     np.testing.assert_allclose(q[1, :, :3], p[1, :, :3] @ R[:3, :3].T, atol=1e-4)
     np.testing.assert_allclose(rot["poses"], R @ plain["poses"] @ R.T, atol=1e-5)
     assert abs(np.arctan2(R2[1, 0], R2[0, 0])) > 1e-3
+
+
+def test_yaw_rate_turns_each_scan_and_keeps_the_window_consistent():
+    from hapose.geometry import make_se3, rotation_about_axis
+    from hapose.pipelines.windows import apply_yaw_rate
+
+    rng = np.random.default_rng(0)
+    world = rng.uniform(-20, 20, size=(50, 3))  # points in scan 1's frame
+    normals = rng.normal(size=(50, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    poses = np.stack([make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.01 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)])
+    scans = []
+    for T in poses:
+        Ti = np.linalg.inv(T)
+        scans.append(np.hstack([world @ Ti[:3, :3].T + Ti[:3, 3], normals @ Ti[:3, :3].T]))
+    points = np.stack(scans).astype(np.float32)
+    q, P = apply_yaw_rate(points, poses, 0.1)
+    np.testing.assert_array_equal(q[0], points[0])
+    np.testing.assert_array_equal(P[0], poses[0])
+    for k in range(4):
+        # Every augmented scan, moved by its augmented GT, lands on the same points of scan 1.
+        np.testing.assert_allclose(q[k, :, :3].astype(np.float64) @ P[k, :3, :3].T + P[k, :3, 3], world, atol=1e-4)
+        np.testing.assert_allclose(q[k, :, 3:6].astype(np.float64) @ P[k, :3, :3].T, normals, atol=1e-5)
+        yaw = np.arctan2(P[k, 1, 0], P[k, 0, 0])
+        assert yaw == pytest.approx(0.01 * k - 0.1 * k, abs=1e-9)
+        np.testing.assert_allclose(P[k, :3, 3], poses[k, :3, 3], atol=1e-12)  # the path itself is unchanged
+
+
+@pytest.mark.kitti
+def test_yaw_rate_in_the_dataset(sample_store):
+    kw = dict(window=4, num_points=64, seed=1, specs=[WindowSpec("07", 0, 1, 4)])
+    plain = WindowDataset(str(sample_store), ["07"], **kw)[0]
+    turned = WindowDataset(str(sample_store), ["07"], yaw_rate=0.1, yaw_fraction=1.0, **kw)[0]
+    np.testing.assert_array_equal(turned["points"][0], plain["points"][0])
+    yaw = lambda T: np.arctan2(T[:, 1, 0], T[:, 0, 0])  # noqa: E731
+    steps = np.diff(yaw(turned["poses"]) - yaw(plain["poses"]))
+    assert abs(steps[0]) > 1e-3 and np.allclose(steps, steps[0], atol=1e-5) and abs(steps[0]) <= 0.1
+    off = WindowDataset(str(sample_store), ["07"], yaw_rate=0.1, yaw_fraction=0.0, **kw)[0]
+    np.testing.assert_array_equal(off["poses"], plain["poses"])
