@@ -33,5 +33,5 @@ fi
 
 echo "setup: installing hapose and its dependencies into $VENV"
 $PIP install -q --disable-pip-version-check -e ".[test]"
-"$VENV/bin/python" -c "import open3d, pykitti, zarr, dask, distributed, roma, torch, typer; import hapose" \
+"$VENV/bin/python" -c "import open3d, pykitti, zarr, dask, distributed, roma, torch, typer, kiss_icp; import hapose" \
     || { echo "setup: the environment in $VENV cannot import hapose's dependencies" >&2; exit 1; }

@@ -10,10 +10,12 @@ from hapose.cli.store_cmds import inspect, preprocess
 from hapose.cli.predict_cmd import predict
 from hapose.cli.evaluate_cmd import evaluate
 from hapose.cli.train_cmd import train
+from hapose.cli.baseline_cmd import baseline
+from hapose.cli.report_cmd import render, report
 
 app = typer.Typer(
     name="hapose",
-    help="Learned LiDAR ego-pose estimation over bundles of scans: data pipeline, training, prediction, evaluation.",
+    help="Learned LiDAR ego-pose estimation over bundles of scans: data pipeline, training, prediction, evaluation, baselines.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -39,6 +41,9 @@ app.command("train")(train)
 app.command("predict")(predict)
 app.command("evaluate")(evaluate)
 app.command("simulate")(simulate)
+app.command("baseline")(baseline)
+app.command("report")(report)
+app.command("render")(render)
 
 
 def main() -> None:

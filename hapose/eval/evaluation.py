@@ -155,7 +155,8 @@ class SequenceEvaluation:
         T_align: ``(4, 4)`` the Umeyama transform ``T_gtworld_estworld`` (``None`` likewise).
         rpe: RPE between consecutive scans (``None`` if not asked or a single scan).
         kitti: the devkit's t_rel / r_rel (``None`` when not asked).
-        seconds_per_window: inference time per window read from the estimate's ``run.json``.
+        seconds_per_window: time per window read from the estimate's ``run.json`` (``hapose
+            predict``: inference; ``hapose baseline``: the whole estimate, see docs/baselines.md).
         gt_path, est_path: the files read (empty when built from arrays).
         notes: what could not be evaluated and why, one line each.
         per_scan: arrays for plots, not serialised: ``gt_xyz``, ``est_anchored_xyz``
@@ -305,6 +306,8 @@ class EvaluationReport:
         sequences: the per-sequence results, in sequence order.
         json_path: where the JSON went, if asked.
         plot_paths: the PNGs written, if asked.
+        method: the method that wrote the estimates, from their ``run.json`` (``None`` if unknown).
+        method_parameters: that run's parameters, likewise (empty if unknown).
     """
 
     gt_dir: str
@@ -313,6 +316,8 @@ class EvaluationReport:
     window: int
     num_windows: int
     sequences: list[SequenceEvaluation] = field(default_factory=list)
+    method: str | None = None
+    method_parameters: dict = field(default_factory=dict)
     json_path: str | None = None
     plot_paths: list[str] = field(default_factory=list)
 
@@ -340,6 +345,8 @@ class EvaluationReport:
         return {
             "gt_dir": self.gt_dir,
             "est_dir": self.est_dir,
+            "method": self.method,
+            "method_parameters": dict(self.method_parameters),
             "protocol": self.protocol,
             "window": self.window,
             "num_windows": self.num_windows,

@@ -1,10 +1,12 @@
-"""PNG plots of one sequence's evaluation, drawn headless (matplotlib's Agg backend).
+"""PNG plots of evaluations, drawn headless (matplotlib's Agg backend).
 
 - ``XX_top.png``: top view (x-z plane of the KITTI camera frame: x right, z forward) of the GT,
   the estimate anchored at the GT's first pose and, with the sequence protocol, the estimate after
   the SE(3) Umeyama alignment.
 - ``XX_errors.png``: per-scan translation (m) and rotation (deg) APE against the scan index, and
   the window protocol's per-window APE RMSE at each window's first scan.
+- the comparison table of several methods (``hapose report``) and the alignment figure of one
+  window's scans under several trajectories (``hapose render``).
 """
 
 from __future__ import annotations
@@ -122,6 +124,112 @@ def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120
         ax.set_ylim(bottom=0)
         ax.legend()
     fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=dpi)
+    plt.close(fig)
+    return out_png
+
+
+def plot_comparison(cmp, out_png: str | Path, dpi: int = 120) -> Path:
+    """The comparison table of :func:`hapose.eval.comparison.build_comparison` as a PNG: a row
+    per method, the best value of each column in bold on a green cell.
+
+    Args:
+        cmp: a :class:`~hapose.eval.comparison.Comparison`.
+        out_png: the PNG to write (its folder is created).
+    """
+    plt = pyplot()
+    header = ["method"] + [c.label.replace(" ", "\n", 1) for c in cmp.columns]
+    cells = [[name] + [cmp.cell(c, i) for c in cmp.columns] for i, name in enumerate(cmp.names)]
+    width = 1.8 + 0.95 * len(cmp.columns) + 0.06 * max(len(n) for n in cmp.names)
+    fig, ax = plt.subplots(figsize=(width, 0.9 + 0.38 * (len(cells) + 2)))
+    ax.axis("off")
+    table = ax.table(cellText=cells, colLabels=header, loc="center", cellLoc="right", colLoc="center")
+    table.auto_set_font_size(False)
+    table.set_fontsize(9)
+    table.scale(1.0, 1.5)
+    for (r, c), cell in table.get_celld().items():
+        if r == 0:
+            cell.set_text_props(weight="bold")
+            cell.set_facecolor("#e8e8e8")
+            cell.set_height(cell.get_height() * 1.7)  # two-line labels
+        elif c == 0:
+            cell.set_text_props(ha="left")
+        elif (r - 1) in cmp.columns[c - 1].best:
+            cell.set_text_props(weight="bold")
+            cell.set_facecolor("#d5f0d5")
+    table.auto_set_column_width(list(range(len(header))))
+    ax.set_title(f"window APE (W={cmp.window}) and time per window; best per column bold", fontsize=10)
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=dpi, bbox_inches="tight", pad_inches=0.15)
+    plt.close(fig)
+    return out_png
+
+
+def plot_alignment(
+    clouds: list[np.ndarray],
+    panels: list[tuple[str, np.ndarray | None]],
+    out_png: str | Path,
+    *,
+    frame_ids: list[int] | None = None,
+    title: str = "",
+    panel_px: int = 600,
+    dpi: int = 100,
+    point_size: float = 0.4,
+) -> Path:
+    """The seed paper's alignment figure: top views of one window's scans, one panel per set of
+    poses, one colour per scan; a good trajectory makes the scans' structures coincide.
+
+    Args:
+        clouds: per scan ``(N_k, 3)`` points in its own LiDAR frame.
+        panels: ``(title, poses)``; poses ``(W, 4, 4)`` ``T_first_k`` (LiDAR, window's first
+            scan), or ``None`` to draw every scan unaligned in its own frame.
+        out_png: the PNG (its folder is created).
+        frame_ids: the scans' frame numbers for the legend.
+        title: the figure's title.
+        panel_px, dpi: each panel is ``panel_px`` pixels square: the image is exactly
+            ``(len(panels) * panel_px) x panel_px``.
+
+    Returns:
+        The path written.
+    """
+    plt = pyplot()
+    n = len(clouds)
+    cmap = plt.get_cmap("tab10" if n <= 10 else "turbo")
+    colours = [cmap(k if n <= 10 else k / max(n - 1, 1)) for k in range(n)]
+    size = panel_px / dpi
+    fig, axes = plt.subplots(1, len(panels), figsize=(size * len(panels), size), dpi=dpi, squeeze=False)
+    drawn = []
+    for title_k, poses in panels:
+        pts = []
+        for k, c in enumerate(clouds):
+            T = np.eye(4) if poses is None else poses[k]
+            pts.append(c @ T[:3, :3].T + T[:3, 3])
+        drawn.append((title_k, pts, None if poses is None else poses[:, :3, 3]))
+    allxy = np.concatenate([p[:, :2] for _, pts, _ in drawn for p in pts])
+    lo, hi = np.percentile(allxy, 0.5, axis=0), np.percentile(allxy, 99.5, axis=0)
+    centre, half = (lo + hi) / 2, max(hi - lo) / 2 * 1.02
+    for ax, (title_k, pts, positions) in zip(axes[0], drawn):
+        for k, p in enumerate(pts):
+            label = f"frame {frame_ids[k]}" if frame_ids is not None else f"scan {k}"
+            ax.scatter(p[:, 0], p[:, 1], s=point_size, color=colours[k], linewidths=0, rasterized=True, label=label)
+        if positions is not None:
+            ax.scatter(positions[:, 0], positions[:, 1], s=14, c=colours, edgecolors="black", linewidths=0.5, zorder=3)
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(title_k, fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("x (m, forward)", fontsize=7)
+        ax.set_ylabel("y (m, left)", fontsize=7)
+    leg = axes[0][0].legend(loc="lower left", fontsize=6, markerscale=12, ncol=2, framealpha=0.8)
+    for h in leg.legend_handles:
+        h.set_alpha(1.0)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.96) if title else None)
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=dpi)

@@ -95,18 +95,26 @@ def select_sequences(
     return [(n, gt_files[n], est_files[n]) for n in names]
 
 
-def _seconds_per_window(est_dir: Path) -> dict[str, float]:
-    """``sequences.XX.seconds_per_window`` of ``hapose predict``'s ``run.json``; optional, so
-    anything unreadable is only logged."""
+def read_run_info(est_dir: Path) -> tuple[str | None, dict, dict[str, float]]:
+    """What ``EST_DIR/run.json`` (written by ``hapose predict`` or ``hapose baseline``) says about
+    the method: ``(method, parameters, seconds_per_window per sequence)``.
+
+    The file is optional, so anything missing or unreadable is only logged: an older ``run.json``
+    without ``method`` gives ``None``.
+    """
     path = est_dir / "run.json"
     if not path.is_file():
-        return {}
+        return None, {}, {}
     try:
-        seqs = json.loads(path.read_text()).get("sequences", {})
-        return {k: float(v["seconds_per_window"]) for k, v in seqs.items() if "seconds_per_window" in v}
+        run = json.loads(path.read_text())
+        seqs = run.get("sequences", {})
+        timing = {k: float(v["seconds_per_window"]) for k, v in seqs.items() if "seconds_per_window" in v}
     except (ValueError, TypeError, AttributeError, KeyError) as exc:
         log.warning("ignoring %s: no readable sequences.XX.seconds_per_window (%s)", path, exc)
-        return {}
+        return None, {}, {}
+    method = run.get("method")
+    params = run.get("parameters")
+    return (str(method) if method is not None else None), (params if isinstance(params, dict) else {}), timing
 
 
 def run_evaluate(
@@ -126,8 +134,9 @@ def run_evaluate(
 
     Args:
         gt_dir: a folder of GT ``XX.txt``, or a KITTI root holding ``poses/XX.txt``.
-        est_dir: a folder of estimated ``XX.txt`` (and optionally ``hapose predict``'s ``run.json``,
-            whose ``seconds_per_window`` goes into the table).
+        est_dir: a folder of estimated ``XX.txt``, and optionally the ``run.json`` of
+            ``hapose predict`` or ``hapose baseline``: its ``seconds_per_window`` goes into the
+            table, its ``method`` and ``parameters`` into the report (for ``hapose report``).
         sequences: selection such as ``"00,07"``; default every sequence present on both sides.
         protocol: ``"windows"`` (the seed paper's), ``"sequence"`` or ``"all"``.
         window: scans per window (window protocol).
@@ -161,10 +170,10 @@ def run_evaluate(
             )
         loaded.append((name, gt_path, est_path, gt, est))
 
-    timing = _seconds_per_window(Path(est_dir))
+    method, parameters, timing = read_run_info(Path(est_dir))
     report = EvaluationReport(
         gt_dir=str(resolve_gt_dir(gt_dir)), est_dir=str(est_dir), protocol=protocol, window=window,
-        num_windows=num_windows,
+        num_windows=num_windows, method=method, method_parameters=parameters,
     )
     for name, gt_path, est_path, gt, est in loaded:
         res = evaluate_sequence(name, gt, est, protocol=protocol, window=window, num_windows=num_windows)

@@ -73,3 +73,19 @@ def test_nothing_is_written_when_an_input_is_bad(dirs, tmp_path):
     with pytest.raises(InvalidDatasetError):
         run_evaluate(root, est, json_path=out, plots_dir=tmp_path / "plots")
     assert not out.exists() and not (tmp_path / "plots").exists()
+
+
+def test_method_and_parameters_come_from_run_json(dirs, tmp_path):
+    root, est = dirs
+    (est / "run.json").write_text(json.dumps({
+        "method": "open3d-multiway", "parameters": {"voxel_size": 0.5, "window": 10},
+        "sequences": {"00": {"seconds_per_window": 12.5}, "05": {"seconds_per_window": 11.0}},
+    }))
+    report = run_evaluate(root, est, json_path=tmp_path / "e.json")
+    assert report.method == "open3d-multiway" and report.method_parameters == {"voxel_size": 0.5, "window": 10}
+    d = json.loads((tmp_path / "e.json").read_text())
+    assert d["method"] == "open3d-multiway" and d["method_parameters"]["voxel_size"] == 0.5
+    assert [s["seconds_per_window"] for s in d["sequences"]] == [12.5, 11.0]
+    (est / "run.json").unlink()
+    d = run_evaluate(root, est).to_dict()
+    assert d["method"] is None and d["method_parameters"] == {}

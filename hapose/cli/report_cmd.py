@@ -1,0 +1,51 @@
+"""``hapose report`` and ``hapose render``: the comparison table and the alignment figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from hapose.cli.common import handle_errors, setup_logging
+
+
+@handle_errors
+def report(
+    eval_jsons: List[Path] = typer.Argument(..., help="One 'hapose evaluate --json' file per method, in row order."),
+    names: Optional[List[str]] = typer.Option(
+        None, "--names", "-n", help="Row names, one per EVAL_JSON: repeat the option or separate with commas."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write report.md and report.png into this folder."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
+) -> None:
+    """Compare methods side by side per sequence (window APE, time per window), best per column marked."""
+    from hapose.pipelines.report import run_report
+
+    setup_logging(verbose)
+    row_names = [n.strip() for spec in names for n in spec.split(",")] if names else None
+    result = run_report(eval_jsons, row_names, out)
+    typer.echo(result.markdown, nl=False)
+    if result.markdown_path is not None:
+        typer.echo(f"wrote {result.markdown_path} and {result.png_path}")
+
+
+@handle_errors
+def render(
+    kitti_root: Path = typer.Argument(..., help="KITTI odometry root (GT from its poses/XX.txt when present)."),
+    sequence: str = typer.Option(..., "--sequence", "-s", help="The sequence, e.g. 07."),
+    start: int = typer.Option(..., "--start", help="Index of the window's first scan."),
+    window: int = typer.Option(10, "--window", "-W", help="Scans in the window."),
+    poses: Optional[List[str]] = typer.Option(
+        None, "--poses", "-p", help="NAME=DIR: a panel aligned with DIR/XX.txt (or a pose file); repeat for more."),
+    out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
+    max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
+) -> None:
+    """Draw one window's scans unaligned, aligned with each trajectory and with GT (top views, a colour per scan)."""
+    from hapose.pipelines.render import run_render
+
+    setup_logging(verbose)
+    result = run_render(kitti_root, sequence, start, out, window=window, poses=poses or [], max_range=max_range)
+    for name, (t, r) in result.window_ape.items():
+        typer.echo(f"{name}: window APE {t:.4f} m, {r:.5f} rad")
+    typer.echo(f"wrote {result.path} ({len(result.panels)} panels: {'; '.join(result.panels)})")

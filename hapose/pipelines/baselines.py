@@ -1,0 +1,194 @@
+"""``hapose baseline``: run a classical baseline over KITTI drives and write what ``hapose predict``
+writes, so ``hapose evaluate`` scores every method the same way.
+
+Per sequence the baseline's LiDAR poses become ``OUT_DIR/XX.txt`` in KITTI format (camera-0 frame
+through the sequence's ``T_cam0_velo``, identity first, written atomically); ``OUT_DIR/run.json``
+records the method, its resolved parameters, the sources and the timings, with
+``sequences.XX.seconds_per_window`` as ``hapose predict`` has it. Scans skipped as broken
+(``skip_bad_scans``) are left out of the registration and their poses interpolated in time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import hapose
+from hapose.errors import ConfigError, HaposeError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class BaselineReport:
+    """What a baseline run wrote and how fast.
+
+    Attributes:
+        method: the baseline's name.
+        out_dir: where ``XX.txt`` and ``run.json`` went.
+        sequences: per sequence the figures of ``run.json``'s ``sequences``.
+        seconds: wall time of all sequences.
+        scans: scans estimated.
+        workers: processes open3d-multiway ran on; kiss-icp's threads (0: its own choice).
+    """
+
+    method: str
+    out_dir: Path
+    sequences: dict[str, dict] = field(default_factory=dict)
+    seconds: float = 0.0
+    scans: int = 0
+    workers: int = 1
+
+    @property
+    def scans_per_second(self) -> float:
+        return self.scans / self.seconds if self.seconds else 0.0
+
+
+def check_options(voxel_size: float | None, window: int, workers: int | None) -> None:
+    """The command-line options' rules, checked before anything is read.
+
+    Raises:
+        ConfigError: one line naming the option, the rule and a valid value.
+    """
+    if voxel_size is not None and not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ConfigError(
+            f"--voxel-size {voxel_size:g}: a voxel edge must be a positive length in metres "
+            "(open3d-multiway's default is 0.05, kiss-icp's max_range / 100 = 1.0)"
+        )
+    if window < 2:
+        raise ConfigError(f"--window {window}: a window needs at least 2 scans (the seed paper's is 10)")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers {workers}: use at least 1 process")
+
+
+def run_baseline(
+    method: str,
+    kitti_root: str | Path,
+    out_dir: str | Path,
+    *,
+    sequences: list[str] | str | None = None,
+    window: int = 10,
+    voxel_size: float | None = None,
+    workers: int | None = None,
+    deskew: bool | None = None,
+    kitti_correction: bool | None = None,
+    skip_bad_scans: bool = False,
+    client=None,
+    progress: bool = True,
+) -> BaselineReport:
+    """Run baseline ``method`` on KITTI sequences and write their trajectories.
+
+    Args:
+        method: ``open3d-multiway`` or ``kiss-icp``.
+        kitti_root: the KITTI odometry root.
+        out_dir: where ``XX.txt`` and ``run.json`` go.
+        sequences: names or a selection (``"00,07"``); default every sequence found.
+        window: W, scans per window (open3d-multiway's windows; for kiss-icp only the unit of
+            time per window).
+        voxel_size: the method's voxel (m); ``None`` keeps its default (open3d-multiway 0.05,
+            kiss-icp max_range / 100).
+        workers: processes for open3d-multiway's pairs (a local dask cluster when above 1;
+            default all cores), kiss-icp's threads (default: kiss-icp decides).
+        deskew: kiss-icp's deskewing (default off); refused for open3d-multiway.
+        kitti_correction: KITTI's vertical-angle fix (default: on for kiss-icp, off for
+            open3d-multiway, as the seed paper ran it).
+        skip_bad_scans: leave broken scans out and interpolate their poses instead of failing.
+        client: an existing dask client for open3d-multiway (``workers`` is then ignored).
+        progress: show progress bars.
+
+    Raises:
+        ConfigError: an unknown method or an invalid option.
+        DatasetNotFoundError, InvalidDatasetError: a bad KITTI root (see :func:`open_kitti`).
+    """
+    from hapose.baselines import (
+        SubsetScans,
+        baseline_config,
+        check_baseline_name,
+        make_baseline,
+    )
+    from hapose.datasets.kitti import open_kitti
+    from hapose.pipelines.preprocess import dask_client, default_workers
+    from hapose.trajectories import (
+        interpolate_missing,
+        velo_to_kitti_camera,
+        write_kitti_poses,
+        write_text_atomic,
+    )
+
+    check_baseline_name(method)
+    check_options(voxel_size, window, workers)
+    if method == "open3d-multiway" and deskew:
+        raise ConfigError("--deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option")
+    if method == "kiss-icp":
+        config = baseline_config(method, voxel_size=voxel_size, window=window, deskew=deskew,
+                                 kitti_correction=kitti_correction, max_num_threads=workers)
+        n_workers = workers or 0  # 0: kiss-icp chooses its threads
+    else:
+        config = baseline_config(method, voxel_size=voxel_size, window=window, kitti_correction=kitti_correction)
+        n_workers = workers or default_workers()
+    seqs = open_kitti(kitti_root, sequences, skip_bad_scans=skip_bad_scans)
+    for seq in seqs:
+        if len(seq) - len(seq.bad_scans) < 2:
+            raise HaposeError(
+                f"sequence {seq.name} in {kitti_root} has {len(seq) - len(seq.bad_scans)} readable scans; "
+                "a trajectory needs at least 2"
+            )
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = BaselineReport(method=method, out_dir=out, workers=n_workers)
+    t_all = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        dclient = None
+        if method == "open3d-multiway" and (client is not None or n_workers > 1):
+            dclient = client if client is not None else stack.enter_context(dask_client(workers=n_workers))
+            report.workers = len(dclient.scheduler_info().get("workers", {})) or n_workers
+        baseline = make_baseline(method, config, client=dclient)
+        for seq in seqs:
+            valid = np.ones(len(seq), dtype=bool)
+            valid[list(seq.bad_scans)] = False
+            source = seq if valid.all() else SubsetScans(seq, tuple(int(i) for i in np.flatnonzero(valid)))
+            result = baseline.estimate(source, progress=progress, desc=f"{method} {seq.name}")
+            T_velo = np.full((len(seq), 4, 4), np.nan)
+            T_velo[valid] = result.poses_velo
+            T_velo = interpolate_missing(T_velo, valid, seq.timestamps)
+            write_kitti_poses(out / f"{seq.name}.txt", velo_to_kitti_camera(T_velo, seq.T_cam0_velo))
+            report.sequences[seq.name] = {
+                "num_scans": len(seq),
+                "windows": result.windows,
+                "missing_frames": [int(seq.frame_ids[i]) for i in sorted(seq.bad_scans)],
+                "seconds": result.seconds,
+                "seconds_per_window": result.seconds_per_window,
+                "worker_seconds_per_window": result.worker_seconds_per_window,
+                "scans_per_second": len(seq) / result.seconds if result.seconds else 0.0,
+                "source_fingerprint": seq.fingerprint,
+                **result.details,
+            }
+            report.scans += len(seq)
+            logger.info("sequence %s: %d scans in %.1f s", seq.name, len(seq), result.seconds)
+        version = baseline.version()
+    report.seconds = time.perf_counter() - t_all
+    write_text_atomic(
+        out / "run.json",
+        json.dumps({
+            "hapose_version": hapose.__version__,
+            "method": method,
+            "method_version": version,
+            "kitti_root": str(kitti_root),
+            "parameters": {**config.model_dump(mode="json"), "workers": report.workers},
+            "sequences": report.sequences,
+            "seconds": report.seconds,
+            "scans_per_second": report.scans_per_second,
+            "timing": "seconds_per_window: wall time of the estimate (scans read, prepared and registered) "
+                      "over the windows of W scans sharing one scan that tile the sequence; "
+                      "worker_seconds_per_window: the same on one core (summed work items)",
+            "frame": "KITTI camera 0: T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)",
+        }, indent=2),
+    )
+    return report

@@ -1,0 +1,154 @@
+"""``hapose baseline`` through CliRunner: the files ``hapose evaluate`` scores, and one exact
+line with exit 2 for bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hapose.cli.app import app
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def rows(path):
+    return np.array([[float(x) for x in line.split()] for line in path.read_text().splitlines()])
+
+
+@pytest.mark.kitti
+def test_kiss_icp_then_evaluate(kitti_sample, tmp_path):
+    out = tmp_path / "kiss"
+    r = invoke("baseline", "kiss-icp", kitti_sample, out, "--sequences", "07", "--workers", 1, "--quiet")
+    assert r.exit_code == 0, r.output
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("sequence 07: 10 scans, 1 windows of 10, ")
+    assert lines[0].endswith(f" s/window -> {out / '07.txt'}")
+    assert lines[1].startswith("kiss-icp: 10 scans in ") and lines[1].endswith(f"; {out / 'run.json'}")
+    T = rows(out / "07.txt")
+    assert T.shape == (10, 12)
+    assert np.array_equal(T[0], np.eye(4)[:3].ravel())
+    run = json.loads((out / "run.json").read_text())
+    assert run["method"] == "kiss-icp" and run["method_version"].startswith("kiss-icp ")
+    assert run["parameters"]["kitti_correction"] is True and run["parameters"]["deskew"] is False
+    assert run["parameters"]["voxel_size"] is None and run["parameters"]["max_num_threads"] == 1
+    seq = run["sequences"]["07"]
+    assert seq["num_scans"] == 10 and seq["windows"] == 1 and seq["missing_frames"] == []
+    assert seq["seconds_per_window"] > 0
+    assert sorted(p.name for p in out.iterdir()) == ["07.txt", "run.json"]
+
+    report = tmp_path / "eval.json"
+    r = invoke("evaluate", kitti_sample, out, "--json", report)
+    assert r.exit_code == 0, r.output
+    row = r.stdout.splitlines()[3].split()
+    assert row[:3] == ["07", "10", "1"]
+    assert float(row[3]) < 0.08  # measured 0.0446 m
+    assert float(row[5]) == pytest.approx(seq["seconds_per_window"], abs=1e-4)
+    d = json.loads(report.read_text())
+    assert d["method"] == "kiss-icp" and d["method_parameters"]["kitti_correction"] is True
+    assert d["sequences"][0]["seconds_per_window"] == seq["seconds_per_window"]
+
+
+@pytest.mark.kitti
+def test_open3d_multiway_at_a_large_voxel(kitti_sample, tmp_path):
+    out = tmp_path / "mw"
+    r = invoke("baseline", "open3d-multiway", kitti_sample, out, "-s", "07", "--voxel-size", 1.0, "--workers", 1, "-q")
+    assert r.exit_code == 0, r.output
+    assert rows(out / "07.txt").shape == (10, 12)
+    run = json.loads((out / "run.json").read_text())
+    assert run["method"] == "open3d-multiway" and run["parameters"]["voxel_size"] == 1.0
+    assert run["parameters"]["kitti_correction"] is False and run["parameters"]["workers"] == 1
+    seq = run["sequences"]["07"]
+    assert seq["windows"] == 1 and seq["window_graphs"] == [{"start": 0, "edges": 45, "edges_kept": 45}]
+
+
+@pytest.mark.kitti
+def test_broken_scan_is_skipped_and_interpolated(kitti_sample, tmp_path):
+    root = tmp_path / "kitti"
+    src, dst = kitti_sample / "sequences" / "07", root / "sequences" / "07"
+    (dst / "velodyne").mkdir(parents=True)
+    for name in ("calib.txt", "times.txt"):
+        shutil.copy(src / name, dst / name)
+    (root / "poses").mkdir()
+    shutil.copy(kitti_sample / "poses" / "07.txt", root / "poses" / "07.txt")
+    for scan in sorted((src / "velodyne").glob("*.bin")):
+        (dst / "velodyne" / scan.name).symlink_to(scan)
+    bad = dst / "velodyne" / "000004.bin"
+    bad.unlink()
+    bad.write_bytes((src / "velodyne" / "000004.bin").read_bytes()[:1003])
+
+    out = tmp_path / "kiss"
+    r = invoke("baseline", "kiss-icp", root, out, "-q")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {bad} has 1003 bytes, not a multiple of 16 (float32 x, y, z, reflectance per point); "
+        "re-extract it from the KITTI archive or skip it with --skip-bad-scans\n"
+    )
+    r = invoke("baseline", "kiss-icp", root, out, "--skip-bad-scans", "-q")
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "run.json").read_text())["sequences"]["07"]["missing_frames"] == [4]
+    T = rows(out / "07.txt")
+    assert T.shape == (10, 12)
+    # Frame 4's position lies between its neighbours'.
+    assert np.all((T[4, [3, 7, 11]] - T[3, [3, 7, 11]]) * (T[5, [3, 7, 11]] - T[4, [3, 7, 11]]) >= -1e-9)
+
+
+def test_help_lists_the_comparison_commands():
+    r = invoke("--help")
+    assert r.exit_code == 0
+    assert all(f" {name} " in r.stdout for name in ("baseline", "report", "render"))
+    for name in ("baseline", "report", "render"):
+        assert invoke(name, "--help").exit_code == 0
+
+
+def test_unknown_method(tmp_path):
+    r = invoke("baseline", "icp", tmp_path, tmp_path / "out")
+    assert r.exit_code == 2
+    assert r.stderr == "error: unknown baseline 'icp'; baselines: open3d-multiway, kiss-icp\n"
+
+
+def test_missing_kitti_root(tmp_path):
+    r = invoke("baseline", "kiss-icp", tmp_path / "nope", tmp_path / "out")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {tmp_path / 'nope'} does not exist; expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
+    )
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-0.5", "nan"])
+def test_bad_voxel_size(tmp_path, value):
+    r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--voxel-size", value)
+    assert r.exit_code == 2
+    shown = f"{float(value):g}"
+    assert r.stderr == (
+        f"error: --voxel-size {shown}: a voxel edge must be a positive length in metres "
+        "(open3d-multiway's default is 0.05, kiss-icp's max_range / 100 = 1.0)\n"
+    )
+
+
+def test_bad_window_workers_and_deskew(tmp_path):
+    r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--window", 1)
+    assert (r.exit_code, r.stderr) == (2, "error: --window 1: a window needs at least 2 scans (the seed paper's is 10)\n")
+    r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--workers", 0)
+    assert (r.exit_code, r.stderr) == (2, "error: --workers 0: use at least 1 process\n")
+    r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--deskew")
+    assert (r.exit_code, r.stderr) == (
+        2, "error: --deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option\n")
+
+
+@pytest.mark.kitti
+def test_missing_sequence_lists_what_exists(kitti_sample, tmp_path):
+    r = invoke("baseline", "kiss-icp", kitti_sample, tmp_path / "out", "--sequences", "09")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {kitti_sample / 'sequences' / '09'} does not exist or has no velodyne folder; "
+        f"sequences available under {kitti_sample}: 00, 03, 05, 07\n"
+    )
