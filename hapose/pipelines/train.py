@@ -53,7 +53,8 @@ class TrainConfig(StrictModel):
     grad_clip: float = Field(1.0, gt=0)
     ema_decay: float = Field(
         0.0, ge=0, lt=1,
-        description="exponential moving average of the weights, used for validation and prediction; 0 = off",
+        description="exponential moving average of the weights (with a warm-up, see ema_decay_at), used for "
+        "validation and prediction; 0 = off",
     )
     amp: bool = True
     seed: int = 0
@@ -141,6 +142,18 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     span = max(1, cfg.steps - cfg.warmup_steps)
     progress = min(1.0, (step - cfg.warmup_steps) / span)
     return cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def ema_decay_at(updates: int, decay: float) -> float:
+    """The decay of the weight average after ``updates`` earlier updates: ``(1 + n) / (10 + n)``
+    up to ``decay``, so a short run averages over its own last steps, not over its initial weights."""
+    return min(decay, (1.0 + updates) / (10.0 + updates))
+
+
+def ema_blend(avg, new, updates: int, decay: float):
+    """One update of the average: ``d * avg + (1 - d) * new`` with ``d = ema_decay_at(updates)``."""
+    d = ema_decay_at(updates, decay)
+    return avg * d + new * (1.0 - d)
 
 
 def mean_motion(poses_by_seq: list[np.ndarray]) -> np.ndarray:
@@ -306,9 +319,9 @@ def run_train(
     # moved by a factor of 2 between checkpoints): validation and prediction use an average.
     ema = None
     if tcfg.ema_decay:
-        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+        from torch.optim.swa_utils import AveragedModel
 
-        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(tcfg.ema_decay))
+        ema = AveragedModel(model, avg_fn=lambda avg, new, n: ema_blend(avg, new, int(n), tcfg.ema_decay))
 
     step = 0
     if resume:

@@ -15,6 +15,7 @@ from hapose.geometry import make_se3, rotation_about_axis
 from hapose.pipelines.train import (
     TrainConfig,
     blind_guesses,
+    ema_decay_at,
     load_checkpoint,
     load_run_config,
     lr_factor,
@@ -113,9 +114,12 @@ def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_load
     steps = [load_checkpoint(run / "checkpoints" / f"step_{s:07d}.pt") for s in (1, 2, 3, 4)]
     w = [c["model"] for c in steps]
     final = steps[-1]
+    # The first update copies the weights; update n + 1 blends in 1 - d_n of the new ones, with
+    # d_n = min(d, (1 + n) / (10 + n)), here below the cap d = 0.5 for the first three updates.
+    d1, d2, d3 = 2 / 11, 3 / 12, 4 / 13
+    assert [ema_decay_at(n, d) for n in (1, 2, 3, 100)] == [d1, d2, d3, d]
     for k in w[0]:
-        # The first update copies the weights, each later one blends in (1 - d) of the new ones.
-        expect = d**3 * w[0][k] + d**2 * (1 - d) * w[1][k] + d * (1 - d) * w[2][k] + (1 - d) * w[3][k]
+        expect = ((w[0][k] * d1 + w[1][k] * (1 - d1)) * d2 + w[2][k] * (1 - d2)) * d3 + w[3][k] * (1 - d3)
         torch.testing.assert_close(final["ema"]["module." + k], expect, rtol=1e-5, atol=1e-6)
     assert any(not torch.equal(final["ema"]["module." + k], w[3][k]) for k in w[3])
     loaded = load_model(final)
