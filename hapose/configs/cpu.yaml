@@ -39,8 +39,7 @@ train:
     # A random yaw per window removes the forward-driving prior; worth it with a GPU's budget
     # (paper preset), not in a 30-minute CPU run.
     rotate_z: false
-    # Drives turn in about one window in ten: trained on them as they are, the network kept
-    # predicting no rotation at all (every turning window of its training drives: yaw 0.00 where
-    # the GT turned 0.2-0.4 rad). Half of the windows get a synthetic turn, up to 0.05 rad a scan.
-    yaw_rate: 0.05
-    yaw_fraction: 0.5
+    # Synthetic turns (augment.yaw_rate) stay off: with half of the windows turned by up to
+    # 0.05 rad a scan, 3,250 steps still predicted no yaw at all and translation got worse
+    # (validation 1.48 m against 0.94-1.07 m without them).
+    yaw_rate: 0.0
