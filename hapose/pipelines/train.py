@@ -145,9 +145,16 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
 
 
 def ema_decay_at(updates: int, decay: float) -> float:
-    """The decay of the weight average after ``updates`` earlier updates: ``(1 + n) / (10 + n)``
-    up to ``decay``, so a short run averages over its own last steps, not over its initial weights."""
-    return min(decay, (1.0 + updates) / (10.0 + updates))
+    """The decay of the weight average after ``updates`` earlier updates: ``(1 + n) / (3 + n)``
+    up to ``decay``.
+
+    The average then spans about the last half of the steps so far, until that reaches the
+    horizon ``1 / (1 - decay)``: a short run averages its own later steps, not its initial
+    weights, and a long one averages as long as asked. (timm's ``(1 + n) / (10 + n)`` spans a
+    ninth of the steps; measured on the cpu preset it left validation at 1.7-2.1 m where a
+    500-step average gave 0.94-1.07 m at the same steps.)
+    """
+    return min(decay, (1.0 + updates) / (3.0 + updates))
 
 
 def ema_blend(avg, new, updates: int, decay: float):

@@ -107,7 +107,7 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
 def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_loads(sample_store, tmp_path):
     from hapose.pipelines.predict import load_model
 
-    d = 0.5
+    d = 0.9
     cfg = tiny(ema_decay=d, checkpoint_every=1)
     run = tmp_path / "ema"
     run_train(sample_store, run, cfg, progress=False)
@@ -115,8 +115,8 @@ def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_load
     w = [c["model"] for c in steps]
     final = steps[-1]
     # The first update copies the weights; update n + 1 blends in 1 - d_n of the new ones, with
-    # d_n = min(d, (1 + n) / (10 + n)), here below the cap d = 0.5 for the first three updates.
-    d1, d2, d3 = 2 / 11, 3 / 12, 4 / 13
+    # d_n = min(d, (1 + n) / (3 + n)), here below the cap d = 0.9 for the first three updates.
+    d1, d2, d3 = 2 / 4, 3 / 5, 4 / 6
     assert [ema_decay_at(n, d) for n in (1, 2, 3, 100)] == [d1, d2, d3, d]
     for k in w[0]:
         expect = ((w[0][k] * d1 + w[1][k] * (1 - d1)) * d2 + w[2][k] * (1 - d2)) * d3 + w[3][k] * (1 - d3)
