@@ -35,7 +35,10 @@ train:
     # rotation at the identity guess; 10x gives rotation a share of the gradient.
     beta: 10.0
   augment:
-    strides: [1, 2]
+    # No frame skipping here: with strides 1 and 2 a network that reads speed poorly regresses to
+    # the mixture's mean, 1.5x the stride-1 motion that validation (and a real drive) has; its
+    # windows came out 1.14-1.27x too long, worse than the mean-motion guess.
+    strides: [1]
     # A random yaw per window removes the forward-driving prior; worth it with a GPU's budget
     # (paper preset), not in a 30-minute CPU run.
     rotate_z: false
