@@ -35,9 +35,7 @@ import numpy as np
 import hapose
 from hapose.errors import ConfigError, HaposeError
 from hapose.geometry import inverse
-
-# Shared with the classical baselines; re-exported here, where they were first defined.
-from hapose.trajectories.stitch import (  # noqa: F401
+from hapose.trajectories.stitch import (
     interpolate_missing,
     stitch_chain,
     velo_to_kitti_camera,

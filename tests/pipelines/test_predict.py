@@ -10,15 +10,8 @@ import pytest
 from hapose.datasets import open_kitti
 from hapose.errors import ConfigError, HaposeError
 from hapose.geometry import make_se3, rotation_about_axis
-from hapose.pipelines.predict import (
-    assemble_trajectory,
-    interpolate_missing,
-    run_predict,
-    stitch_chain,
-    stitch_graph,
-    window_starts,
-)
-from hapose.trajectories import read_kitti_poses
+from hapose.pipelines.predict import assemble_trajectory, run_predict, stitch_graph
+from hapose.trajectories import interpolate_missing, read_kitti_poses, stitch_chain, window_starts
 
 
 def drive(n, seed=0):
