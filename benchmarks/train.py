@@ -57,11 +57,11 @@ def main() -> None:
         return
     store = args.store
     if store is None:
-        from hapose.pipelines.preprocess import run_preprocess
-        from hapose.preprocess import load_preprocess_config
-
+        # In a process of its own: preprocessing in this one left it busy enough to halve the
+        # training rate measured afterwards (5.5 against 11.0 windows/s on the same data).
         store = str(Path(tempfile.mkdtemp(prefix="hapose-bench-store-")) / "store.zarr")
-        run_preprocess(args.kitti, store, config=load_preprocess_config("fast"), workers=2, progress=False)
+        subprocess.run([sys.executable, "-m", "hapose.cli.app", "preprocess", args.kitti, store, "--config", "fast",
+                        "--workers", "2", "--quiet"], check=True, stdout=subprocess.DEVNULL)
     results = []
     for preset in args.presets:
         out = tempfile.mktemp(suffix=".json")
