@@ -31,8 +31,8 @@ train:
   val_windows: 50
   loss:
     # The paper weighs both terms 1 (paper.yaml keeps that). At this preset's error levels the
-    # translation term (m^2) outweighs the geodesic (rad) about 50x and a 30-minute run leaves
-    # rotation at the identity guess; 10x gives rotation a share of the gradient.
+    # translation term (m^2) outweighs the geodesic (rad) about 50x, so rotation gets 10x; the
+    # measured runs (docs/training.md) used 10 and still did not learn rotation.
     beta: 10.0
   augment:
     # No frame skipping here: with strides 1 and 2 a network that reads speed poorly regresses to
@@ -44,5 +44,5 @@ train:
     rotate_z: false
     # Synthetic turns (augment.yaw_rate) stay off: with half of the windows turned by up to
     # 0.05 rad a scan, 3,250 steps still predicted no yaw at all and translation got worse
-    # (validation 1.48 m against 0.94-1.07 m without them).
+    # (validation 1.48 m against 0.94-1.07 m without them, both runs with strides 1 and 2).
     yaw_rate: 0.0
