@@ -150,9 +150,8 @@ def ema_decay_at(updates: int, decay: float) -> float:
 
     The average then spans about the last half of the steps so far, until that reaches the
     horizon ``1 / (1 - decay)``: a short run averages its own later steps, not its initial
-    weights, and a long one averages as long as asked. (timm's ``(1 + n) / (10 + n)`` spans a
-    ninth of the steps; measured on the cpu preset it left validation at 1.7-2.1 m where a
-    500-step average gave 0.94-1.07 m at the same steps.)
+    weights (a fixed 0.998 from step 1 still holds 13 % of the first step's weights at step
+    1,000), and a long one averages as long as asked.
     """
     return min(decay, (1.0 + updates) / (3.0 + updates))
 
