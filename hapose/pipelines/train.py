@@ -156,10 +156,13 @@ def ema_decay_at(updates: int, decay: float) -> float:
     return min(decay, (1.0 + updates) / (3.0 + updates))
 
 
-def ema_blend(avg, new, updates: int, decay: float):
-    """One update of the average: ``d * avg + (1 - d) * new`` with ``d = ema_decay_at(updates)``."""
-    d = ema_decay_at(updates, decay)
-    return avg * d + new * (1.0 - d)
+def ema_update(avg: list, new: list, updates, decay: float) -> None:
+    """One update of the average, in place: ``d * avg + (1 - d) * new`` with
+    ``d = ema_decay_at(updates)``, for all parameters at once (one read of the counter per step,
+    not one per parameter, which on CUDA would be a device sync each)."""
+    d = ema_decay_at(int(updates), decay)
+    for a, n in zip(avg, new):
+        a.lerp_(n, 1.0 - d)
 
 
 def mean_motion(poses_by_seq: list[np.ndarray]) -> np.ndarray:
@@ -327,7 +330,7 @@ def run_train(
     if tcfg.ema_decay:
         from torch.optim.swa_utils import AveragedModel
 
-        ema = AveragedModel(model, avg_fn=lambda avg, new, n: ema_blend(avg, new, int(n), tcfg.ema_decay))
+        ema = AveragedModel(model, multi_avg_fn=lambda avg, new, n: ema_update(avg, new, n, tcfg.ema_decay))
 
     step = 0
     if resume:
