@@ -88,11 +88,24 @@ class StoreWriter:
         if path is not None and path.exists() and not path.is_dir():
             raise StoreError(f"{path} is a file; a store is a directory")
         self.overwrite = overwrite
-        if overwrite and not self._same_config_store(store):
-            # Another config (or schema, or not a store at all): the store is replaced whole.
+        try:
+            self._open_existing(store)
+        except StoreError:
+            if not overwrite:
+                raise
+            # Another config (or schema, or not a store at all): the store is replaced whole. A
+            # store of this config is kept, and only the sequences written again are rebuilt.
             self.root = zarr.open_group(store, mode="w")
             self._init_attrs()
-            return
+
+    def _open_existing(self, store) -> None:
+        """Open (or start) a store of this schema and config.
+
+        Raises:
+            StoreError: foreign content; StoreMismatchError: another schema or config.
+        """
+        import zarr
+
         try:
             self.root = zarr.open_group(store, mode="a")
         except Exception as exc:  # zarr raises several types for foreign content
@@ -112,28 +125,12 @@ class StoreWriter:
                 f"schema {SCHEMA_VERSION}; write to a new store or pass --overwrite"
             )
         if attrs.get("config_fingerprint") != self.fingerprint:
-            diff = first_difference(attrs.get("preprocess_config", {}), config.model_dump(mode="json"))
+            diff = first_difference(attrs.get("preprocess_config", {}), self.config.model_dump(mode="json"))
             raise StoreMismatchError(
                 f"{self.location} was written with another preprocessing config ({diff}); "
                 "write to a new store or pass --overwrite to replace it"
             )
         self._remove_partial_files()
-
-    def _same_config_store(self, store) -> bool:
-        """Whether ``store`` is a hapose store of this schema and config (then ``overwrite``
-        replaces only the sequences written again, and the others are kept)."""
-        import zarr
-
-        try:
-            attrs = dict(zarr.open_group(store, mode="r").attrs)
-        except Exception:
-            return False
-        meta = attrs.get("hapose", {})
-        return (
-            meta.get("format") == FORMAT_NAME
-            and meta.get("schema_version") == SCHEMA_VERSION
-            and attrs.get("config_fingerprint") == self.fingerprint
-        )
 
     def _init_attrs(self) -> None:
         self.root.attrs.update(
