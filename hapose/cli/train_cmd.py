@@ -50,3 +50,9 @@ def train(
             f"(identity {v['identity_ape_t']:.3f} m / {v['identity_ape_r']:.4f} rad, "
             f"mean motion {v['mean_motion_ape_t']:.3f} m / {v['mean_motion_ape_r']:.4f} rad)"
         )
+        turns = v.get("turning") or {}
+        if turns.get("windows"):
+            typer.echo(
+                f"  over the {turns['windows']} turning windows: {turns['ape_t']:.3f} m, {turns['ape_r']:.4f} rad "
+                f"(identity {turns['identity_ape_t']:.3f} m / {turns['identity_ape_r']:.4f} rad)"
+            )

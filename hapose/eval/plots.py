@@ -107,7 +107,8 @@ def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120
     events = [json.loads(line) for line in Path(metrics_jsonl).read_text().splitlines() if line.strip()]
     train = [e for e in events if e.get("event") == "train"]
     val = [e for e in events if e.get("event") == "val"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    turns = [e for e in val if (e.get("turning") or {}).get("windows")]
+    fig, axes = plt.subplots(1, 4 if turns else 3, figsize=(20 if turns else 15, 4))
     ax = axes[0]
     ax.semilogy([e["step"] for e in train], [e["loss"] for e in train], lw=0.8, label="loss")
     ax.semilogy([e["step"] for e in train], [e["loss_translation"] for e in train], lw=0.6, alpha=0.7, label="MSE translation (m²)")
@@ -121,6 +122,15 @@ def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120
             if val and f"{guess}_ape_{key}" in val[0]:
                 ax.axhline(val[0][f"{guess}_ape_{key}"], ls=style, color="gray", label=f"{guess.replace('_', ' ')} guess")
         ax.set(xlabel="step", ylabel=f"window APE ({unit})", title=f"validation window APE, {'translation' if key == 't' else 'rotation'}")
+        ax.set_ylim(bottom=0)
+        ax.legend()
+    if turns:
+        # Drives mostly go straight: the rotation error over the windows that turn, on its own.
+        ax = axes[3]
+        ax.plot([e["step"] for e in turns], [e["turning"]["ape_r"] for e in turns], "o-", label="model")
+        ax.plot([e["step"] for e in turns], [e["straight"]["ape_r"] for e in turns], "s-", ms=3, alpha=0.7, label="model, straight windows")
+        ax.axhline(turns[0]["turning"]["identity_ape_r"], ls="--", color="gray", label="identity guess")
+        ax.set(xlabel="step", ylabel="window APE (rad)", title=f"rotation over the {turns[0]['turning']['windows']} turning windows")
         ax.set_ylim(bottom=0)
         ax.legend()
     fig.tight_layout()

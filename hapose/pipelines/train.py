@@ -25,7 +25,7 @@ from pydantic import Field
 import hapose
 from hapose.config import StrictModel, dump_yaml, first_difference, load_yaml_mapping, resolve_preset, validation_error
 from hapose.errors import ConfigError, HaposeError, StoreError
-from hapose.eval.metrics import window_ape
+from hapose.eval.metrics import rotation_angle, window_ape
 from hapose.model.config import ModelConfig
 from hapose.model.loss import LossConfig
 
@@ -457,17 +457,27 @@ def _collate(items: list[dict]) -> dict:
     }
 
 
+#: A validation window "turns" when its last scan is turned by more than this from its first (rad).
+TURN_THRESHOLD = 0.05
+
+
 def evaluate_windows(model, dataset, device: str, *, batch_size: int = 8, guesses: dict | None = None) -> dict:
     """Mean window APE of the model over a fixed-window dataset, and of input-blind guesses.
 
+    Drives go straight most of the time, so the mean rotation error says little about turns on its
+    own: the same figures are also given over the windows that turn (GT rotation between the first
+    and the last scan above :data:`TURN_THRESHOLD`) and over the others.
+
     Returns:
-        ``{"ape_t": m, "ape_r": rad, "windows": n}`` plus ``"<guess>_ape_t"``/``"_ape_r"`` per guess.
+        ``{"ape_t": m, "ape_r": rad, "windows": n}`` plus ``"<guess>_ape_t"``/``"_ape_r"`` per guess,
+        and the same keys again under ``"turning"`` and ``"straight"`` (each with its ``windows``).
     """
     import torch
 
     model.eval()
-    t_err, r_err = [], []
-    blind = {name: ([], []) for name in (guesses or {})}
+    names = ["model", *(guesses or {})]
+    errors = {name: [] for name in names}  # (t, r) per window
+    turning = []
     with torch.no_grad():
         for start in range(0, len(dataset), batch_size):
             items = [dataset[i] for i in range(start, min(start + batch_size, len(dataset)))]
@@ -475,15 +485,22 @@ def evaluate_windows(model, dataset, device: str, *, batch_size: int = 8, guesse
             pred = model(batch["points"].to(device)).float().cpu().numpy().astype(np.float64)
             gt = batch["poses"].numpy().astype(np.float64)
             for p, g in zip(pred, gt):
-                t, r = window_ape(p, g)
-                t_err.append(t)
-                r_err.append(r)
+                turning.append(rotation_angle((np.linalg.inv(g[0]) @ g[-1])[:3, :3]) > TURN_THRESHOLD)
+                errors["model"].append(window_ape(p, g))
                 for name, guess in (guesses or {}).items():
-                    gt_, gr_ = window_ape(guess[: len(g)], g)
-                    blind[name][0].append(gt_)
-                    blind[name][1].append(gr_)
-    out = {"ape_t": float(np.mean(t_err)), "ape_r": float(np.mean(r_err)), "windows": len(t_err)}
-    for name, (ts, rs) in blind.items():
-        out[f"{name}_ape_t"] = float(np.mean(ts))
-        out[f"{name}_ape_r"] = float(np.mean(rs))
+                    errors[name].append(window_ape(guess[: len(g)], g))
+    turning = np.array(turning, dtype=bool)
+
+    def summary(sel: np.ndarray) -> dict:
+        out = {"windows": int(sel.sum())}
+        for name in names:
+            e = np.array(errors[name], dtype=np.float64).reshape(-1, 2)[sel]
+            prefix = "" if name == "model" else f"{name}_"
+            out[f"{prefix}ape_t"] = float(e[:, 0].mean()) if len(e) else None
+            out[f"{prefix}ape_r"] = float(e[:, 1].mean()) if len(e) else None
+        return out
+
+    out = summary(np.ones(len(turning), dtype=bool))
+    out["turning"] = summary(turning)
+    out["straight"] = summary(~turning)
     return out

@@ -127,3 +127,22 @@ def test_training_curve_png(tmp_path):
     metrics.write_text("\n".join(json.dumps(e) for e in lines) + "\n")
     png = plot_training(metrics, tmp_path / "curve.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_training_curve_adds_a_turning_windows_panel(tmp_path):
+    import json
+    import struct
+
+    from hapose.eval.plots import plot_training
+
+    split = {"windows": 3, "ape_t": 1.0, "ape_r": 0.05, "identity_ape_t": 2.0, "identity_ape_r": 0.15}
+    base = {"event": "val", "ape_t": 1.0, "ape_r": 0.01, "identity_ape_t": 2.0, "identity_ape_r": 0.02,
+            "mean_motion_ape_t": 0.5, "mean_motion_ape_r": 0.01}
+    lines = [{"event": "train", "step": s, "loss": 1.0 / s, "loss_translation": 0.9 / s, "loss_rotation": 0.1 / s} for s in range(1, 50)]
+    widths = []
+    for name, extra in (("plain", {}), ("turns", {"turning": split, "straight": {**split, "windows": 7, "ape_r": 0.004}})):
+        metrics = tmp_path / f"{name}.jsonl"
+        metrics.write_text("\n".join(json.dumps(e) for e in lines + [{**base, "step": s, **extra} for s in (10, 20, 40)]) + "\n")
+        png = plot_training(metrics, tmp_path / f"{name}.png", dpi=100).read_bytes()
+        widths.append(struct.unpack(">I", png[16:20])[0])  # IHDR width
+    assert widths == [1500, 2000]  # three panels of 5 in, then a fourth for the turning windows
