@@ -130,8 +130,12 @@ def rotation_about_axis(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """
     axes = np.asarray(axes, dtype=np.float64)
     angles = np.asarray(angles, dtype=np.float64)
-    norm = np.linalg.norm(axes, axis=-1, keepdims=True)
-    k = np.divide(axes, norm, out=np.zeros_like(axes), where=norm > 0)
+    # Scale by the largest component before the norm: the square of a tiny axis (1e-161) falls
+    # into denormals and its norm would be off by parts in 1e4, leaving K non-unit.
+    peak = np.max(np.abs(axes), axis=-1, keepdims=True)
+    scaled = np.divide(axes, peak, out=np.zeros_like(axes), where=peak > 0)
+    norm = np.linalg.norm(scaled, axis=-1, keepdims=True)
+    k = np.divide(scaled, norm, out=np.zeros_like(axes), where=norm > 0)
     angles = np.where(norm[..., 0] > 0, angles, 0.0)
     K = np.zeros(k.shape[:-1] + (3, 3))
     K[..., 0, 1], K[..., 0, 2] = -k[..., 2], k[..., 1]
