@@ -115,8 +115,12 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
     assert run["store_fingerprint"] == run["trained_on_store"]
     assert report.scans == 21
     # Same inputs, same bytes.
-    run_predict(sample_store, tiny_checkpoint, tmp_path / "again", sequences="00", batch_size=2, num_workers=0, progress=False)
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "again", sequences="00,07", batch_size=3, num_workers=0, progress=False)
     assert (tmp_path / "again" / "00.txt").read_bytes() == (out / "00.txt").read_bytes()
+    # Other batches, the same poses: the sampled points depend on the window, not on its batch (the
+    # bytes may differ in the last digits, as CPU kernels sum batches of other shapes in another order).
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "b2", sequences="00", batch_size=2, num_workers=0, progress=False)
+    np.testing.assert_allclose(read_kitti_poses(tmp_path / "b2" / "00.txt"), T, atol=1e-6)
 
 
 @pytest.mark.kitti
