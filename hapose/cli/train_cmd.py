@@ -53,6 +53,6 @@ def train(
         turns = v.get("turning") or {}
         if turns.get("windows"):
             typer.echo(
-                f"  over the {turns['windows']} turning windows: {turns['ape_t']:.3f} m, {turns['ape_r']:.4f} rad "
+                f"  over the turning windows ({turns['windows']} of {v['windows']}): {turns['ape_t']:.3f} m, {turns['ape_r']:.4f} rad "
                 f"(identity {turns['identity_ape_t']:.3f} m / {turns['identity_ape_r']:.4f} rad)"
             )

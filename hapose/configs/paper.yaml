@@ -69,6 +69,9 @@ train:
   augment:
     strides: [1, 2, 3]
     rotate_z: true
+  # The paper's weights. On the cpu preset the network learned no yaw at all with beta 10 and
+  # mostly straight drives; it did with beta 30-100 and synthetic turns on every window (yaw_rate,
+  # yaw_fraction 1.0; docs/training.md). Not measured at this size (no GPU so far).
   loss:
     alpha: 1.0
     beta: 1.0

@@ -47,6 +47,9 @@ def test_train_then_predict(sample_store, tiny_yaml, tmp_path):
     assert r.exit_code == 0, r.output
     assert r.stdout.startswith("trained 3 steps in ")
     assert "validation window APE: " in r.stdout and "over 2 windows (identity " in r.stdout
+    # windows of 4 scans of seq 07 frames 0-9 (6.3 deg of turn in all): one of them turns by more
+    # than the 0.05 rad that makes a window a turning one
+    assert "\n  over the turning windows (1 of 2): " in r.stdout
     assert (run / "checkpoints" / "last.pt").is_file() and (run / "config.yaml").is_file()
     r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 3, "--val-sequences", "07", "--quiet")
     assert r.exit_code == 2

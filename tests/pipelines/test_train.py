@@ -78,10 +78,13 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
     assert {"ape_t", "ape_r", "identity_ape_t", "identity_ape_r", "mean_motion_ape_t", "mean_motion_ape_r"} <= set(vals[0])
     assert sorted(p.name for p in (full / "checkpoints").iterdir()) == ["last.pt", "step_0000002.pt", "step_0000004.pt"]
 
-    # An interrupted run: only the step-2 checkpoint made it. Resuming must land on the same weights.
+    # An interrupted run: only the step-2 checkpoint made it. Resuming must land on the same weights,
+    # also from a checkpoint written before an option with a default existed (model.sample_range).
     cut = tmp_path / "cut"
     (cut / "checkpoints").mkdir(parents=True)
-    shutil.copy(full / "checkpoints" / "step_0000002.pt", cut / "checkpoints" / "last.pt")
+    old = torch.load(full / "checkpoints" / "step_0000002.pt", weights_only=False)
+    del old["config"]["model"]["sample_range"]
+    torch.save(old, cut / "checkpoints" / "last.pt")
     run_train(sample_store, cut, cfg, resume=True, progress=False)
     a = load_checkpoint(full / "checkpoints" / "last.pt")
     b = load_checkpoint(cut / "checkpoints" / "last.pt")
@@ -173,12 +176,37 @@ def test_overfits_one_real_window(sample_store, tmp_path):
     cfg = load_run_config("cpu", overrides={"train": {
         "steps": 150, "batch_size": 2, "lr": 1e-3, "warmup_steps": 20, "num_workers": 0, "log_every": 50,
         "val_every": 150, "checkpoint_every": 150, "val_sequences": ["07"], "train_sequences": ["07"], "val_windows": 1,
-        "augment": {"strides": [1], "rotate_z": False}}})
+        "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0}}})
     report = run_train(sample_store, tmp_path / "overfit", cfg, progress=False)
     v = report.last_validation
     assert v["windows"] == 1
     assert v["identity_ape_t"] > 0.5 and v["identity_ape_r"] > 0.05  # the window really moves
     assert v["ape_t"] < 0.05 and v["ape_r"] < 0.01, v
+
+
+def test_validation_splits_turning_from_straight_windows():
+    """An identity "model" over one straight and one turning window (0.02 rad a scan): the turn's
+    rotation error is the RMSE of 0.02 k over k = 0..9, the straight window's is zero."""
+    from hapose.pipelines.train import evaluate_windows
+
+    class Still(torch.nn.Module):
+        def forward(self, points):
+            return torch.eye(4).expand(points.shape[0], points.shape[1], 4, 4).clone()
+
+    z = np.array([0.0, 0.0, 1.0])
+    straight = np.stack([make_se3(np.eye(3), [0.5 * k, 0, 0]) for k in range(10)])
+    turn = np.stack([make_se3(rotation_about_axis(z, 0.02 * k), [0.5 * k, 0, 0]) for k in range(10)])
+    items = [{"points": np.zeros((10, 8, 6), np.float32), "poses": P.astype(np.float32), "sequence": "x", "start": 0,
+              "stride": 1} for P in (straight, turn)]
+    res = evaluate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))})
+    rms_turn = 0.02 * np.sqrt(np.mean(np.arange(10) ** 2))
+    rms_t = 0.5 * np.sqrt(np.mean(np.arange(10) ** 2))
+    assert res["windows"] == 2 and res["turning"]["windows"] == 1 and res["straight"]["windows"] == 1
+    assert res["turning"]["ape_r"] == pytest.approx(rms_turn, abs=1e-6)
+    assert res["straight"]["ape_r"] == pytest.approx(0.0, abs=1e-6)
+    assert res["ape_r"] == pytest.approx(rms_turn / 2, abs=1e-6)
+    assert res["turning"]["ape_t"] == pytest.approx(rms_t, abs=1e-5) and res["straight"]["identity_ape_t"] == pytest.approx(rms_t, abs=1e-5)
+    assert res["turning"]["identity_ape_r"] == res["turning"]["ape_r"]
 
 
 def test_validation_windows_skip_missing_scans():
