@@ -14,6 +14,9 @@ class ModelConfig(StrictModel):
 
     Attributes:
         num_points: M, points sampled per scan.
+        sample_range: sample the M points from those nearer than this to the sensor (m), or
+            the M nearest where fewer lie that near; None samples from the whole scan. Part of
+            the model's input, so prediction samples alike.
         window: W, scans per window at training; inference accepts any length up to W.
         use_reflectance: feed reflectance with the normals to the lifting convolutions.
         xyz_scale: metres per network unit for coordinates (xyz is divided by it).
@@ -34,6 +37,7 @@ class ModelConfig(StrictModel):
     """
 
     num_points: int = Field(1024, ge=8)
+    sample_range: float | None = Field(None, gt=0)
     window: int = Field(10, ge=2)
     use_reflectance: bool = False
     xyz_scale: float = Field(20.0, gt=0)

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, ValidationError
 
 import hapose
 from hapose.config import StrictModel, dump_yaml, first_difference, load_yaml_mapping, resolve_preset, validation_error
@@ -93,8 +93,6 @@ def load_run_config(preset: str = "cpu", config_file: str | Path | None = None, 
     Raises:
         ConfigError: a preset without those sections, an unknown key or a bad value.
     """
-    from pydantic import ValidationError
-
     path = resolve_preset(preset)
     data = load_yaml_mapping(path)
     if "model" not in data or "train" not in data:
@@ -286,7 +284,8 @@ def run_train(
     if not train_seqs:
         raise StoreError(f"every sequence of {store_location} is held out for validation; nothing is left to train on")
     ds = WindowDataset(
-        str(store_location), train_seqs, window=mcfg.window, num_points=mcfg.num_points, channels=mcfg.in_channels,
+        str(store_location), train_seqs, window=mcfg.window, num_points=mcfg.num_points, sample_range=mcfg.sample_range,
+        channels=mcfg.in_channels,
         length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed, strides=tcfg.augment.strides, rotate_z=tcfg.augment.rotate_z,
         yaw_rate=tcfg.augment.yaw_rate, yaw_fraction=tcfg.augment.yaw_fraction,
     )
@@ -335,8 +334,13 @@ def run_train(
     step = 0
     if resume:
         ckpt = load_checkpoint(last, device)
-        if ckpt["config"] != resolved:
-            diff = first_difference(ckpt["config"], resolved, "the checkpoint")
+        saved = ckpt["config"]
+        try:  # options added since the checkpoint was written take their defaults
+            saved = RunConfig.model_validate(saved).model_dump(mode="json")
+        except ValidationError:
+            pass
+        if saved != resolved:
+            diff = first_difference(saved, resolved, "the checkpoint")
             raise HaposeError(
                 f"{last} was trained with another config ({diff}); "
                 "resume with the run's own config.yaml or start a new RUN_DIR"
@@ -357,6 +361,7 @@ def run_train(
     guesses = {}
     if val_specs:
         val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), window=mcfg.window, num_points=mcfg.num_points,
+                               sample_range=mcfg.sample_range,
                                channels=mcfg.in_channels, seed=tcfg.seed + 1, specs=val_specs)
         guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train_seqs]), mcfg.window)
 

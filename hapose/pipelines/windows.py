@@ -42,8 +42,19 @@ def valid_starts(scan_ok: np.ndarray, window: int, stride: int) -> np.ndarray:
     return starts[ok]
 
 
-def sample_points(points: np.ndarray, num: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` rows of ``points`` ``(n, C)``: without replacement when ``n >= num``, else with."""
+def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, max_range: float | None = None) -> np.ndarray:
+    """``num`` rows of ``points`` ``(n, C)``: without replacement when ``n >= num``, else with.
+
+    With ``max_range``, only from the rows nearer than that to the sensor (columns 0-2), or from
+    the ``num`` nearest when fewer lie that near.
+    """
+    if max_range is not None and len(points) > num:
+        r = np.linalg.norm(points[:, :3], axis=1)
+        near = r < max_range
+        if near.sum() >= num:
+            points = points[near]
+        else:
+            points = points[np.sort(np.argpartition(r, num - 1)[:num])]
     n = len(points)
     if n == 0:
         return np.zeros((num, points.shape[1]), dtype=np.float32)
@@ -88,6 +99,7 @@ class WindowDataset:
         sequences: sequences to draw from.
         window: W.
         num_points: M points sampled per scan from its valid rows.
+        sample_range: sample them within this distance of the sensor (:func:`sample_points`).
         channels: how many leading store channels to return (6: x y z nx ny nz; 7: + reflectance).
         length: items of a random-window dataset (``specs`` None).
         seed: the data seed.
@@ -105,6 +117,7 @@ class WindowDataset:
         *,
         window: int,
         num_points: int,
+        sample_range: float | None = None,
         channels: int = 6,
         length: int = 0,
         seed: int = 0,
@@ -119,6 +132,7 @@ class WindowDataset:
         self.location = str(location)
         self.window = window
         self.num_points = num_points
+        self.sample_range = sample_range
         self.channels = channels
         self.seed = seed
         self.rotate_z = rotate_z
@@ -173,7 +187,7 @@ class WindowDataset:
         for i in spec.indices:
             n = int(counts[int(i)])
             scan = np.asarray(g["points"][int(i), :n, : self.channels])
-            pts.append(sample_points(scan, self.num_points, rng))
+            pts.append(sample_points(scan, self.num_points, rng, self.sample_range))
         points = np.stack(pts).astype(np.float32)  # (W, M, C)
         P = self._poses[spec.sequence][spec.indices]
         poses = np.linalg.inv(P[0]) @ P

@@ -110,7 +110,7 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
     assert T.shape == (11, 4, 4) and np.array_equal(T[0], np.eye(4))
     run = json.loads((out / "run.json").read_text())
     assert run["checkpoint_sha256"].startswith("sha256:") and run["checkpoint_step"] == 2
-    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "num_points": 32, "seed": 0}
+    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "num_points": 32, "sample_range": None, "seed": 0}
     assert run["sequences"]["00"]["windows"] == 4  # starts 0, 3, 6, 7
     assert run["store_fingerprint"] == run["trained_on_store"]
     assert report.scans == 21
@@ -141,3 +141,15 @@ def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
     with pytest.raises(HaposeError) as exc:
         run_predict(sample_store, tiny_checkpoint, tmp_path / "p", sequences="09", progress=False)
     assert str(exc.value) == f"{sample_store} has no sequence 09; it holds: 00, 03, 05, 07"
+
+
+@pytest.mark.kitti
+def test_prediction_samples_within_the_models_range(sample_store):
+    from hapose.pipelines.predict import read_sampled_scans
+
+    idx = np.arange(3)
+    whole = read_sampled_scans(str(sample_store), "07", idx, 64, 6, num_workers=0)
+    near = read_sampled_scans(str(sample_store), "07", idx, 64, 6, num_workers=0, sample_range=15.0)
+    assert near.shape == whole.shape == (3, 64, 6)
+    r_whole, r_near = np.linalg.norm(whole[..., :3], axis=-1), np.linalg.norm(near[..., :3], axis=-1)
+    assert r_near.max() < 15.0 < r_whole.max()

@@ -29,6 +29,19 @@ def test_sample_points_with_and_without_replacement():
     assert sample_points(pts[:0], 3, rng).shape == (3, 2)
 
 
+def test_sample_points_within_a_range():
+    rng = np.random.default_rng(0)
+    # points 1, 2, ..., 10 m out along x, then the normal columns
+    pts = np.zeros((10, 6), np.float32)
+    pts[:, 0] = np.arange(1, 11)
+    near = sample_points(pts, 4, rng, max_range=6.0)  # 5 points lie nearer than 6 m
+    assert len(np.unique(near[:, 0])) == 4 and near[:, 0].max() < 6.0
+    # fewer than M within range: the M nearest
+    assert sample_points(pts, 4, rng, max_range=2.5)[:, 0].tolist() == [1.0, 2.0, 3.0, 4.0]
+    # a scan of M points or fewer is returned whole whatever the range
+    assert sorted(sample_points(pts[:3], 3, rng, max_range=1.5)[:, 0]) == [1.0, 2.0, 3.0]
+
+
 @pytest.mark.kitti
 def test_items_are_deterministic_and_relative_to_the_first_scan(sample_store):
     ds = WindowDataset(str(sample_store), ["00", "03"], window=5, num_points=32, length=10, seed=3, strides=(1, 2))
