@@ -1,0 +1,76 @@
+"""Where a trained model's validation error lies: ``python benchmarks/val_breakdown.py CKPT STORE [SEQS]``.
+
+For each sequence (default: the run's validation sequences) it scores the evenly spread windows of
+the run's validation protocol and prints the window APE of the model and of the mean-motion guess,
+then, over all of them, how well the predicted yaw follows the true one: the correlation of the
+final scan's yaw on the turning windows, and the spurious yaw on the straight ones (median and
+90th percentile of |yaw| of the final scan). Pass training sequences too (e.g. ``00,10``) to see
+how far the model carries over to drives it has not seen.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import torch
+
+from hapose.eval.metrics import rotation_angle
+from hapose.model.config import ModelConfig
+from hapose.pipelines.predict import load_model
+from hapose.pipelines.train import TURN_THRESHOLD, _collate, _val_specs, blind_guesses, evaluate_windows, load_checkpoint, mean_motion
+from hapose.pipelines.windows import WindowDataset
+from hapose.store import PoseStore
+
+
+def yaw(T: np.ndarray) -> np.ndarray:
+    return np.arctan2(T[..., 1, 0], T[..., 0, 0])
+
+
+def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
+    ckpt = load_checkpoint(ckpt_path)
+    model = load_model(ckpt)
+    mcfg, tcfg = ckpt["config"]["model"], ckpt["config"]["train"]
+    store = PoseStore(location)
+    val = list(tcfg["val_sequences"])
+    train = tcfg["train_sequences"] or [s for s in store.complete_sequences if s not in val]
+    guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train]), mcfg["window"])
+    names = seqs.split(",") if seqs else val
+    true_yaw, pred_yaw, turning, held = [], [], [], []
+    print(f"{ckpt_path} (step {ckpt['step']}) on {location}")
+    for name in names:
+        specs = _val_specs(store, [name], mcfg["window"], tcfg["val_windows"])
+        ds = WindowDataset(location, [name], window=mcfg["window"], num_points=mcfg["num_points"],
+                           sample_range=mcfg.get("sample_range"),
+                           channels=ModelConfig.model_validate(mcfg).in_channels, specs=specs, seed=tcfg["seed"])
+        res = evaluate_windows(model, ds, "cpu", guesses=guesses)
+        role = "held out" if name in val else "trained on"
+        print(f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
+              f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
+              f"{res['mean_motion_ape_r']:.4f} rad | identity {res['identity_ape_t']:.3f} m / {res['identity_ape_r']:.4f} rad")
+        with torch.no_grad():
+            for start in range(0, len(ds), 8):
+                batch = _collate([ds[i] for i in range(start, min(start + 8, len(ds)))])
+                pred = model(batch["points"]).numpy().astype(np.float64)
+                gt = batch["poses"].numpy().astype(np.float64)
+                true_yaw.extend(yaw(gt[:, -1]))
+                pred_yaw.extend(yaw(pred[:, -1]))
+                turning.extend(rotation_angle(g[-1, :3, :3]) > TURN_THRESHOLD for g in gt)
+                held.extend([name in val] * len(gt))
+    t, p, turn, held = np.array(true_yaw), np.array(pred_yaw), np.array(turning, dtype=bool), np.array(held, dtype=bool)
+    for group, sel in (("held-out", held), ("trained-on", ~held)):
+        turn_g, straight_g = sel & turn, sel & ~turn
+        if turn_g.sum() > 1:
+            print(f"  {group} turning windows ({turn_g.sum()}): yaw of the last scan, correlation predicted/true "
+                  f"{np.corrcoef(t[turn_g], p[turn_g])[0, 1]:.3f}, predicted/true ratio (least squares) "
+                  f"{float(t[turn_g] @ p[turn_g] / (t[turn_g] @ t[turn_g])):.2f}")
+        if straight_g.any():
+            a = np.abs(p[straight_g])
+            print(f"  {group} straight windows ({straight_g.sum()}): |predicted yaw| of the last scan median "
+                  f"{np.median(a):.4f} rad, 90th percentile {np.percentile(a, 90):.4f} rad (true: median "
+                  f"{np.median(np.abs(t[straight_g])):.4f})")
+
+if __name__ == "__main__":
+    if len(sys.argv) not in (3, 4):
+        sys.exit(__doc__.splitlines()[0])
+    main(*sys.argv[1:])
