@@ -1,11 +1,11 @@
 """Where a trained model's validation error lies: ``python benchmarks/val_breakdown.py CKPT STORE [SEQS]``.
 
 For each sequence (default: the run's validation sequences) it scores the evenly spread windows of
-the run's validation protocol and prints the window APE of the model and of the mean-motion guess,
-then, over all of them, how well the predicted yaw follows the true one: the correlation of the
-final scan's yaw on the turning windows, and the spurious yaw on the straight ones (median and
-90th percentile of |yaw| of the final scan). Pass training sequences too (e.g. ``00,10``) to see
-how far the model carries over to drives it has not seen.
+the run's validation protocol and prints the window APE of the model and of the blind guesses,
+then, over the held-out and over the trained-on sequences, how well the predicted yaw follows the
+true one: the correlation of the final scan's yaw on the turning windows, and the spurious yaw on
+the straight ones (median and 90th percentile of |yaw| of the final scan). Pass training
+sequences too (e.g. ``08,09,00,10``) to compare held-out drives with drives the model was fitted on.
 """
 
 from __future__ import annotations
@@ -69,6 +69,7 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
             print(f"  {group} straight windows ({straight_g.sum()}): |predicted yaw| of the last scan median "
                   f"{np.median(a):.4f} rad, 90th percentile {np.percentile(a, 90):.4f} rad (true: median "
                   f"{np.median(np.abs(t[straight_g])):.4f})")
+
 
 if __name__ == "__main__":
     if len(sys.argv) not in (3, 4):
