@@ -13,12 +13,10 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import torch
 
-from hapose.eval.metrics import rotation_angle
 from hapose.model.config import ModelConfig
 from hapose.pipelines.predict import load_model
-from hapose.pipelines.train import TURN_THRESHOLD, _collate, _val_specs, blind_guesses, evaluate_windows, load_checkpoint, mean_motion
+from hapose.pipelines.train import _val_specs, blind_guesses, evaluate_windows, is_turning, load_checkpoint, mean_motion
 from hapose.pipelines.windows import WindowDataset
 from hapose.store import PoseStore
 
@@ -30,33 +28,31 @@ def yaw(T: np.ndarray) -> np.ndarray:
 def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
     ckpt = load_checkpoint(ckpt_path)
     model = load_model(ckpt)
-    mcfg, tcfg = ckpt["config"]["model"], ckpt["config"]["train"]
+    mcfg, tcfg = ModelConfig.model_validate(ckpt["config"]["model"]), ckpt["config"]["train"]
     store = PoseStore(location)
     val = list(tcfg["val_sequences"])
     train = tcfg["train_sequences"] or [s for s in store.complete_sequences if s not in val]
-    guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train]), mcfg["window"])
+    guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train]), mcfg.window)
     names = seqs.split(",") if seqs else val
     true_yaw, pred_yaw, turning, held = [], [], [], []
     print(f"{ckpt_path} (step {ckpt['step']}) on {location}")
     for name in names:
-        specs = _val_specs(store, [name], mcfg["window"], tcfg["val_windows"])
-        ds = WindowDataset(location, [name], window=mcfg["window"], num_points=mcfg["num_points"],
-                           sample_range=mcfg.get("sample_range"),
-                           channels=ModelConfig.model_validate(mcfg).in_channels, specs=specs, seed=tcfg["seed"])
-        res = evaluate_windows(model, ds, "cpu", guesses=guesses)
-        role = "held out" if name in val else "trained on"
+        specs = _val_specs(store, [name], mcfg.window, tcfg["val_windows"])
+        ds = WindowDataset(location, [name], window=mcfg.window, num_points=mcfg.num_points, sample_range=mcfg.sample_range,
+                           channels=mcfg.in_channels, specs=specs, seed=tcfg["seed"])
+        in_val = name in val
+
+        def record(p: np.ndarray, g: np.ndarray) -> None:
+            true_yaw.append(yaw(g[-1]))
+            pred_yaw.append(yaw(p[-1]))
+            turning.append(is_turning(g))
+            held.append(in_val)
+
+        res = evaluate_windows(model, ds, "cpu", guesses=guesses, on_window=record)
+        role = "held out" if in_val else "trained on"
         print(f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
               f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
               f"{res['mean_motion_ape_r']:.4f} rad | identity {res['identity_ape_t']:.3f} m / {res['identity_ape_r']:.4f} rad")
-        with torch.no_grad():
-            for start in range(0, len(ds), 8):
-                batch = _collate([ds[i] for i in range(start, min(start + 8, len(ds)))])
-                pred = model(batch["points"]).numpy().astype(np.float64)
-                gt = batch["poses"].numpy().astype(np.float64)
-                true_yaw.extend(yaw(gt[:, -1]))
-                pred_yaw.extend(yaw(pred[:, -1]))
-                turning.extend(rotation_angle(g[-1, :3, :3]) > TURN_THRESHOLD for g in gt)
-                held.extend([name in val] * len(gt))
     t, p, turn, held = np.array(true_yaw), np.array(pred_yaw), np.array(turning, dtype=bool), np.array(held, dtype=bool)
     for group, sel in (("held-out", held), ("trained-on", ~held)):
         turn_g, straight_g = sel & turn, sel & ~turn

@@ -466,12 +466,20 @@ def _collate(items: list[dict]) -> dict:
 TURN_THRESHOLD = 0.05
 
 
-def evaluate_windows(model, dataset, device: str, *, batch_size: int = 8, guesses: dict | None = None) -> dict:
+def is_turning(poses: np.ndarray) -> bool:
+    """Whether a window's GT ``(W, 4, 4)`` turns: its last scan rotated by more than
+    :data:`TURN_THRESHOLD` from its first."""
+    return bool(rotation_angle((np.linalg.inv(poses[0]) @ poses[-1])[:3, :3]) > TURN_THRESHOLD)
+
+
+def evaluate_windows(model, dataset, device: str, *, batch_size: int = 8, guesses: dict | None = None,
+                     on_window=None) -> dict:
     """Mean window APE of the model over a fixed-window dataset, and of input-blind guesses.
 
     Drives go straight most of the time, so the mean rotation error says little about turns on its
     own: the same figures are also given over the windows that turn (GT rotation between the first
-    and the last scan above :data:`TURN_THRESHOLD`) and over the others.
+    and the last scan above :data:`TURN_THRESHOLD`) and over the others. ``on_window(pred, gt)``,
+    when given, receives each window's predicted and GT poses (float64 ``(W, 4, 4)``).
 
     Returns:
         ``{"ape_t": m, "ape_r": rad, "windows": n}`` plus ``"<guess>_ape_t"``/``"_ape_r"`` per guess,
@@ -490,8 +498,10 @@ def evaluate_windows(model, dataset, device: str, *, batch_size: int = 8, guesse
             pred = model(batch["points"].to(device)).float().cpu().numpy().astype(np.float64)
             gt = batch["poses"].numpy().astype(np.float64)
             for p, g in zip(pred, gt):
-                turning.append(rotation_angle((np.linalg.inv(g[0]) @ g[-1])[:3, :3]) > TURN_THRESHOLD)
+                turning.append(is_turning(g))
                 errors["model"].append(window_ape(p, g))
+                if on_window is not None:
+                    on_window(p, g)
                 for name, guess in (guesses or {}).items():
                     errors[name].append(window_ape(guess[: len(g)], g))
     turning = np.array(turning, dtype=bool)

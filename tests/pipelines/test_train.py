@@ -198,7 +198,11 @@ def test_validation_splits_turning_from_straight_windows():
     turn = np.stack([make_se3(rotation_about_axis(z, 0.02 * k), [0.5 * k, 0, 0]) for k in range(10)])
     items = [{"points": np.zeros((10, 8, 6), np.float32), "poses": P.astype(np.float32), "sequence": "x", "start": 0,
               "stride": 1} for P in (straight, turn)]
-    res = evaluate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))})
+    seen = []
+    res = evaluate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))},
+                           on_window=lambda p, g: seen.append((p, g)))
+    assert len(seen) == 2 and all(np.array_equal(p, np.tile(np.eye(4), (10, 1, 1))) for p, _ in seen)
+    np.testing.assert_allclose(seen[1][1], turn, atol=1e-6)
     rms_turn = 0.02 * np.sqrt(np.mean(np.arange(10) ** 2))
     rms_t = 0.5 * np.sqrt(np.mean(np.arange(10) ** 2))
     assert res["windows"] == 2 and res["turning"]["windows"] == 1 and res["straight"]["windows"] == 1
