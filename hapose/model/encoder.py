@@ -8,9 +8,26 @@ from torch import nn
 from hapose.model.config import ModelConfig
 
 
-def _norm(channels: int) -> nn.GroupNorm:
-    # GroupNorm, not DGCNN's BatchNorm: batches here are a few windows of correlated scans, and a
-    # norm that does not depend on the batch behaves the same in training and at inference.
+class PointNorm(nn.Module):
+    """LayerNorm over the channels of each point (and edge) alone: ``(N, C, ...)`` in and out."""
+
+    def __init__(self, channels: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.movedim(1, -1)).movedim(-1, 1)
+
+
+def _norm(channels: int, kind: str = "group") -> nn.Module:
+    # Not DGCNN's BatchNorm: batches here are a few windows of correlated scans, and a norm that
+    # does not depend on the batch behaves the same in training and at inference. GroupNorm
+    # normalises each channel group over all the points of a scan, the point norm each point's
+    # channels alone.
+    if kind == "point":
+        return PointNorm(channels)
+    if kind == "none":
+        return nn.Identity()
     return nn.GroupNorm(min(8, channels), channels)
 
 
@@ -54,15 +71,17 @@ class EdgeConv(nn.Module):
     DGCNN's 1x1 Conv2d on the edge tensor, with k times fewer multiplications.
     """
 
-    def __init__(self, c_in: int, c_out: int, k: int):
+    def __init__(self, c_in: int, c_out: int, k: int, norm: str = "group"):
         super().__init__()
         self.k = k
         self.neighbour = nn.Conv1d(c_in, c_out, 1, bias=False)
         self.centre = nn.Conv1d(c_in, c_out, 1, bias=False)
-        self.post = nn.Sequential(_norm(c_out), nn.LeakyReLU(0.2))
+        self.post = nn.Sequential(_norm(c_out, norm), nn.LeakyReLU(0.2))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        idx = knn(x, self.k)
+    def forward(self, x: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
+        """``x``: ``(N, C, M)``; ``graph``: ``(N, G, M)`` features to build the kNN graph on
+        (default ``x`` itself)."""
+        idx = knn(x if graph is None else graph, self.k)
         N, _, M = x.shape
         a = self.neighbour(x)  # (N, c_out, M)
         c_out = a.shape[1]
@@ -84,17 +103,18 @@ class ScanEncoder(nn.Module):
         c_feat = cfg.in_channels - 3
         l1, l2 = cfg.normal_lift
         self.lift = nn.Sequential(
-            nn.Conv1d(c_feat, l1, 1, bias=False), _norm(l1), nn.LeakyReLU(0.2),
-            nn.Conv1d(l1, l2, 1, bias=False), _norm(l2), nn.LeakyReLU(0.2),
+            nn.Conv1d(c_feat, l1, 1, bias=False), _norm(l1, cfg.encoder_norm), nn.LeakyReLU(0.2),
+            nn.Conv1d(l1, l2, 1, bias=False), _norm(l2, cfg.encoder_norm), nn.LeakyReLU(0.2),
         )
         layers = []
         c = 3 + l2
         for c_out in cfg.dgcnn_channels:
-            layers.append(EdgeConv(c, c_out, cfg.dgcnn_k))
+            layers.append(EdgeConv(c, c_out, cfg.dgcnn_k, cfg.encoder_norm))
             c = c_out
         self.edges = nn.ModuleList(layers)
         self.fuse = nn.Sequential(
-            nn.Conv1d(sum(cfg.dgcnn_channels), cfg.embed_dim, 1, bias=False), _norm(cfg.embed_dim), nn.LeakyReLU(0.2)
+            nn.Conv1d(sum(cfg.dgcnn_channels), cfg.embed_dim, 1, bias=False), _norm(cfg.embed_dim, cfg.encoder_norm),
+            nn.LeakyReLU(0.2),
         )
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
@@ -102,7 +122,9 @@ class ScanEncoder(nn.Module):
         xyz = pts[:, :3] / self.cfg.xyz_scale
         x = torch.cat([xyz, self.lift(pts[:, 3 : self.cfg.in_channels])], dim=1)
         outs = []
+        graph = xyz if self.cfg.first_graph == "xyz" else None
         for layer in self.edges:
-            x = layer(x)
+            x = layer(x, graph)
+            graph = None
             outs.append(x)
         return self.fuse(torch.cat(outs, dim=1)).transpose(1, 2)

@@ -43,8 +43,11 @@ class PoseDecoder(nn.Module):
         self.rotation = cfg.rotation
         self.translation_scale = cfg.translation_scale
         n_rot = 6 if cfg.rotation == "6d" else 9
+        self.difference = cfg.decoder_difference
+        self.difference_scale = cfg.difference_scale
+        n_in = (3 if cfg.decoder_difference else 2) * cfg.embed_dim
         self.mlp = nn.Sequential(
-            nn.Linear(2 * cfg.embed_dim, h1), nn.LeakyReLU(0.2), nn.Linear(h1, h2), nn.LeakyReLU(0.2)
+            nn.Linear(n_in, h1), nn.LeakyReLU(0.2), nn.Linear(h1, h2), nn.LeakyReLU(0.2)
         )
         self.head = nn.Linear(h2, 3 + n_rot)
         with torch.no_grad():
@@ -53,11 +56,15 @@ class PoseDecoder(nn.Module):
             eye = torch.eye(3)[:, :2] if n_rot == 6 else torch.eye(3)
             self.head.bias[3:] = eye.reshape(-1)
 
-    def forward(self, h: torch.Tensor, h_ref: torch.Tensor) -> torch.Tensor:
-        """``h``, ``h_ref``: ``(..., D)`` -> ``(..., 4, 4)`` poses of the scans in the reference frame."""
+    def forward(self, h: torch.Tensor, h_ref: torch.Tensor, difference: torch.Tensor | None = None) -> torch.Tensor:
+        """``h``, ``h_ref``: ``(..., D)``; ``difference``: ``(..., D)`` the selected vectors' difference
+        (with ``decoder_difference``) -> ``(..., 4, 4)`` poses of the scans in the reference frame."""
         import roma
 
-        out = self.head(self.mlp(torch.cat([h, h_ref], dim=-1))).float()
+        x = [h, h_ref]
+        if self.difference:
+            x.append(difference)
+        out = self.head(self.mlp(torch.cat(x, dim=-1))).float()
         t = out[..., :3] * self.translation_scale
         if self.rotation == "6d":
             R = roma.special_gramschmidt(out[..., 3:].reshape(*out.shape[:-1], 3, 2))
@@ -92,26 +99,34 @@ class HAPoseNet(nn.Module):
         self.out_norm = nn.LayerNorm(D)
         self.decoder = PoseDecoder(cfg)
 
-    def scan_features(self, points: torch.Tensor) -> torch.Tensor:
-        """``(B, W, M, C)`` -> ``(B, W, D)``: one vector per scan after stage 2."""
+    def scan_features(self, points: torch.Tensor, selected: bool = False):
+        """``(B, W, M, C)`` -> ``(B, W, D)``: one vector per scan after stage 2 (and, with
+        ``selected``, also the vectors of feature selection, before stage 2)."""
         B, W, M, C = points.shape
         if W > self.cfg.window:
             raise ValueError(f"window of {W} scans exceeds the training window {self.cfg.window}")
         x = points.reshape(B * W, M, C)[..., : self.cfg.in_channels]
         x = self.point_attention(self.encoder(x))
-        g = self.select(top_s_select(x, self.cfg.top_s)).reshape(B, W, -1)
-        g = g + self.scan_position(torch.arange(W, device=points.device))
+        s = self.select(top_s_select(x, self.cfg.top_s)).reshape(B, W, -1)
+        g = s + self.scan_position(torch.arange(W, device=points.device))
         mask = None
         if self.cfg.scan_attention == "masked":
             # True = may not attend: a scan attends to the other scans only.
             mask = torch.eye(W, dtype=torch.bool, device=points.device)
-        return self.out_norm(self.scan_attention(g, mask=mask))
+        h = self.out_norm(self.scan_attention(g, mask=mask))
+        return (h, s) if selected else h
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         B, W = points.shape[:2]
         eye = torch.eye(4, device=points.device).expand(B, 1, 4, 4)
         if W == 1:
             return eye.clone()
-        h = self.scan_features(points)
-        rest = self.decoder(h[:, 1:], h[:, :1].expand(B, W - 1, h.shape[-1]))
+        h, s = self.scan_features(points, selected=True)
+        diff = None
+        if self.cfg.decoder_difference:
+            # the change relative to the first scan's vector (its rms over the channels), so that
+            # the speed it carries keeps its magnitude (a norm of the difference would remove it)
+            rms = s[:, :1].pow(2).mean(dim=-1, keepdim=True).sqrt().clamp_min(1e-6)
+            diff = (s[:, 1:] - s[:, :1]) / rms * self.cfg.difference_scale
+        rest = self.decoder(h[:, 1:], h[:, :1].expand(B, W - 1, h.shape[-1]), diff)
         return torch.cat([eye, rest], dim=1)

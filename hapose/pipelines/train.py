@@ -17,7 +17,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, ValidationError
@@ -33,10 +33,14 @@ logger = logging.getLogger(__name__)
 
 
 class AugmentConfig(StrictModel):
-    """Frame skipping (a higher apparent speed), one rotation about z per window, synthetic turns."""
+    """Frame skipping (a higher apparent speed; stride 0 a stopped car), windows played backwards,
+    one rotation about z per window, synthetic speed and synthetic turns."""
 
-    strides: tuple[int, ...] = (1, 2, 3)
+    strides: tuple[Annotated[int, Field(ge=0)], ...] = Field((1, 2, 3), min_length=1)
     rotate_z: bool = True
+    reverse: float = Field(0.0, ge=0, le=1, description="share of windows played backwards")
+    speed: float = Field(0.0, ge=0, le=5, description="max synthetic forward speed added (m per scan); 0 = off")
+    speed_fraction: float = Field(1.0, ge=0, le=1, description="share of windows given a synthetic speed")
     yaw_rate: float = Field(0.0, ge=0, le=0.5, description="max synthetic turn rate (rad per scan); 0 = off")
     yaw_fraction: float = Field(0.5, ge=0, le=1, description="share of windows given a synthetic turn")
 
@@ -283,10 +287,10 @@ def run_train(
         raise StoreError(f"training sequence {missing[0]} is not in {store_location}; it holds: {', '.join(complete)}")
     if not train_seqs:
         raise StoreError(f"every sequence of {store_location} is held out for validation; nothing is left to train on")
-    ds = WindowDataset(
-        str(store_location), train_seqs, window=mcfg.window, num_points=mcfg.num_points, sample_range=mcfg.sample_range,
-        channels=mcfg.in_channels,
+    ds = WindowDataset.for_model(
+        str(store_location), train_seqs, mcfg,
         length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed, strides=tcfg.augment.strides, rotate_z=tcfg.augment.rotate_z,
+        reverse=tcfg.augment.reverse, speed=tcfg.augment.speed, speed_fraction=tcfg.augment.speed_fraction,
         yaw_rate=tcfg.augment.yaw_rate, yaw_fraction=tcfg.augment.yaw_fraction,
     )
     if not ds.strides:
@@ -360,9 +364,7 @@ def run_train(
     val_ds = None
     guesses = {}
     if val_specs:
-        val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), window=mcfg.window, num_points=mcfg.num_points,
-                               sample_range=mcfg.sample_range,
-                               channels=mcfg.in_channels, seed=tcfg.seed + 1, specs=val_specs)
+        val_ds = WindowDataset.for_model(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1, specs=val_specs)
         guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train_seqs]), mcfg.window)
 
     metrics_path = run_dir / "metrics.jsonl"

@@ -55,7 +55,9 @@ def test_point_order_does_not_matter():
 def test_variants_run_and_differ():
     x = scans()
     base = net()(x)
-    for kw in ({"scan_attention": "full"}, {"rotation": "9d"}, {"top_s": 4}, {"use_reflectance": True}, {"point_layers": 0}):
+    for kw in ({"scan_attention": "full"}, {"rotation": "9d"}, {"top_s": 4}, {"use_reflectance": True}, {"point_layers": 0},
+               {"decoder_difference": True}, {"first_graph": "xyz"}, {"encoder_norm": "point"},
+               {"encoder_norm": "none"}):
         out = net(**kw)(x)
         assert out.shape == base.shape and torch.isfinite(out).all(), kw
     # Masked and full attention are different functions of the same weights.
@@ -76,6 +78,37 @@ def test_edgeconv_factorisation_equals_the_edge_tensor_conv():
     edges = torch.einsum("oc,ncmk->nomk", W, edge_features(x, knn(x, 4)))
     ref = layer.post(edges).max(dim=-1).values
     torch.testing.assert_close(layer(x), ref, atol=1e-5, rtol=1e-5)
+
+
+def test_edgeconv_builds_its_graph_on_what_it_is_given():
+    torch.manual_seed(2)
+    layer = EdgeConv(5, 7, k=3).eval()
+    x = torch.randn(2, 5, 16)
+    xyz = torch.randn(2, 3, 16) * 10
+    W = torch.cat([layer.neighbour.weight[:, :, 0], layer.centre.weight[:, :, 0] + layer.neighbour.weight[:, :, 0]], dim=1)
+    ref = layer.post(torch.einsum("oc,ncmk->nomk", W, edge_features(x, knn(xyz, 3)))).max(dim=-1).values
+    torch.testing.assert_close(layer(x, xyz), ref, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(layer(x), ref)
+
+
+def test_first_graph_on_xyz_sees_spatial_neighbours_only_in_the_first_layer():
+    # Two scans with the same xyz whose normals differ: with the first graph on xyz the first
+    # layer's neighbourhoods are the same, on the joined features they are not.
+    a = scans(B=1, W=1)[0, 0]
+    b = a.clone()
+    b[:, 3:6] = torch.nn.functional.normalize(torch.randn(64, 3, generator=torch.Generator().manual_seed(9)), dim=-1)
+    idx = {}
+    for graph in ("features", "xyz"):
+        encoder = net(first_graph=graph).encoder
+        seen = []
+        hook = encoder.edges[0].register_forward_hook(lambda m, args, out: seen.append(args))
+        for scan in (a, b):
+            encoder(scan[None])
+        hook.remove()
+        idx[graph] = [knn(x if g is None else g, 8) for x, g in seen]
+    assert torch.equal(idx["xyz"][0], idx["xyz"][1])
+    assert torch.equal(idx["xyz"][0], knn(a[None, :, :3].transpose(1, 2), 8))
+    assert not torch.equal(idx["features"][0], idx["features"][1])
 
 
 def test_knn_includes_self_and_nearest():

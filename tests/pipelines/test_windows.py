@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from hapose.eval.protocol import evenly_spaced_windows
-from hapose.pipelines.windows import WindowDataset, WindowSpec, sample_points, valid_starts
+from hapose.pipelines.windows import WindowDataset, WindowSpec, farthest_point_indices, sample_points, sample_scans, valid_starts, voxel_sample
+from hapose.store import PoseStore
 
 
 def test_valid_starts_skip_missing_scans():
@@ -40,6 +41,66 @@ def test_sample_points_within_a_range():
     assert sample_points(pts, 4, rng, max_range=2.5)[:, 0].tolist() == [1.0, 2.0, 3.0, 4.0]
     # a scan of M points or fewer is returned whole whatever the range
     assert sorted(sample_points(pts[:3], 3, rng, max_range=1.5)[:, 0]) == [1.0, 2.0, 3.0]
+
+
+def test_farthest_point_indices_on_a_line():
+    # x = 0, 1, ..., 10: from 0 the farthest is 10, then the middle 5, then 2 or 3 (ties: the first)
+    line = np.zeros((2, 11, 3), np.float32)
+    line[:, :, 0] = np.arange(11)
+    idx = farthest_point_indices(line, 4, np.array([0, 10]))
+    assert idx.tolist() == [[0, 10, 5, 2], [10, 0, 5, 2]]
+
+
+def test_farthest_sampling_keeps_isolated_objects_that_random_draws_miss():
+    rng = np.random.default_rng(0)
+    # a 20 m facade of 2,000 points and 4 poles of 3 points each, 8 to 20 m away from it
+    facade = np.c_[rng.uniform(0, 20, 2000), np.zeros(2000), rng.uniform(0, 5, 2000)]
+    poles = np.repeat(np.array([[0.0, 8, 0], [7, 12, 0], [14, 16, 0], [20, 20, 0]]), 3, axis=0)
+    poles[:, 2] = np.tile([0.5, 1.5, 2.5], 4)
+    scan = np.c_[np.r_[facade, poles], np.zeros((2012, 3))].astype(np.float32)
+    is_pole = lambda pts: pts[:, 1] > 1  # noqa: E731
+    far = sample_points(scan, 32, rng, method="farthest", pool=100)
+    assert far.shape == (32, 6) and len(np.unique(far, axis=0)) == 32
+    assert {tuple(p) for p in far[is_pole(far), :2]} == {(0.0, 8.0), (7.0, 12.0), (14.0, 16.0), (20.0, 20.0)}
+    # random draws of 32 of 2,012 rows take a pole point 0.2 times in a scan on average
+    assert np.mean([is_pole(sample_points(scan, 32, rng)).sum() for _ in range(200)]) < 0.5
+
+
+def test_voxel_sampling_takes_cell_means():
+    # cell (0, 0, 0) of a 3 m grid: three points; cell (3, 0, 0): one point
+    pts = np.array([[0.5, 0.5, 0.5, 0, 0, 1], [1.5, 1.5, 0.5, 0, 1, 0], [2.5, 0.5, 2.0, 0, 0, 1],
+                    [10.0, 1.0, 1.0, 1, 0, 0]], np.float32)
+    out = voxel_sample(pts, 4, 3.0)
+    np.testing.assert_allclose(out[0], [1.5, 2.5 / 3, 1.0, 0, 1 / np.sqrt(5), 2 / np.sqrt(5)], atol=1e-6)
+    np.testing.assert_allclose(out[1], pts[3], atol=1e-6)
+    np.testing.assert_array_equal(out[2:], out[:2])  # fewer cells than M: they repeat
+
+
+def test_voxel_sampling_keeps_the_same_cells_as_the_scan_changes():
+    rng = np.random.default_rng(4)
+    pts = np.c_[rng.uniform(-60, 60, (400, 2)), rng.uniform(0, 3, 400), np.tile([0, 0, 1.0], (400, 1))].astype(np.float32)
+    kept = voxel_sample(pts, 64, 3.0)
+    np.testing.assert_array_equal(voxel_sample(pts, 64, 3.0), kept)  # no randomness
+    cells = lambda q: {tuple(c) for c in np.floor(q[:, :3] / 3.0).astype(int)}  # noqa: E731
+    assert len(cells(kept)) == 64
+    # rows of cells that were not kept can come and go: the kept cells stay the same
+    gone = ~np.isin(np.floor(pts[:, :3] / 3.0).astype(int).view([("", int)] * 3).ravel(),
+                    np.array(sorted(cells(kept))).view([("", int)] * 3).ravel())
+    assert gone.sum() > 100
+    np.testing.assert_array_equal(voxel_sample(pts[~gone | (np.arange(400) % 2 == 0)], 64, 3.0), kept)
+    assert cells(sample_points(pts, 64, rng, method="voxel", voxel=3.0)) == cells(kept)
+
+
+def test_farthest_sampling_of_small_scans_and_unknown_methods():
+    rng = np.random.default_rng(1)
+    pts = np.c_[np.arange(40.0), np.zeros((40, 5))].astype(np.float32)
+    # fewer rows than the pool (40 < 4 * 16): pooled with repeats, still 16 distinct rows
+    out = sample_scans([pts, pts[:10], pts[:0]], 16, rng, method="farthest")
+    assert len(np.unique(out[0][:, 0])) == 16 and {0.0, 39.0} <= set(out[0][:, 0])
+    assert out[1].shape == (16, 6) and set(out[1][:, 0]) <= set(range(10))  # M or fewer: drawn with replacement
+    assert not out[2].any()
+    with pytest.raises(ValueError, match="unknown sampling method 'grid'; expected random, farthest or voxel"):
+        sample_points(pts, 4, rng, method="grid")
 
 
 @pytest.mark.kitti
@@ -112,3 +173,49 @@ def test_yaw_rate_in_the_dataset(sample_store):
     assert abs(steps[0]) > 1e-3 and np.allclose(steps, steps[0], atol=1e-5) and abs(steps[0]) <= 0.1
     off = WindowDataset(str(sample_store), ["07"], yaw_rate=0.1, yaw_fraction=0.0, **kw)[0]
     np.testing.assert_array_equal(off["poses"], plain["poses"])
+
+
+@pytest.mark.kitti
+def test_reversed_windows_play_the_scans_and_the_gt_backwards(sample_store):
+    kw = dict(window=4, num_points=64, seed=1, specs=[WindowSpec("07", 1, 2, 4)])
+    plain = WindowDataset(str(sample_store), ["07"], **kw)[0]
+    back = WindowDataset(str(sample_store), ["07"], reverse=1.0, **kw)[0]
+    # scan k of the reversed window is scan 3 - k of the plain one, in scan 3's frame
+    np.testing.assert_allclose(back["poses"], np.linalg.inv(plain["poses"][3]) @ plain["poses"][::-1], atol=1e-5)
+    assert back["poses"][3, 0, 3] < -0.3 < 0.3 < plain["poses"][3, 0, 3]  # 07 drives forward (+x)
+    scan = lambda i: np.asarray(PoseStore(sample_store).root["07"]["points"][i])  # noqa: E731
+    rows = lambda pts, i: {tuple(r) for r in np.round(scan(i)[:, :3], 4)} >= {tuple(r) for r in np.round(pts[:, :3], 4)}  # noqa: E731
+    assert rows(back["points"][0], 7) and rows(back["points"][3], 1)
+    never = WindowDataset(str(sample_store), ["07"], reverse=0.0, **kw)[0]
+    np.testing.assert_array_equal(never["points"], plain["points"])
+
+
+@pytest.mark.kitti
+def test_stride_zero_is_a_stopped_car(sample_store):
+    ds = WindowDataset(str(sample_store), ["07"], window=5, num_points=64, seed=2, length=3, strides=(0,))
+    item = ds[0]
+    np.testing.assert_allclose(item["poses"], np.broadcast_to(np.eye(4), (5, 4, 4)), atol=1e-12)
+    # the same scan, sampled anew for each copy
+    assert item["stride"] == 0 and not np.array_equal(item["points"][0], item["points"][1])
+
+
+def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
+    from hapose.geometry import make_se3, rotation_about_axis
+    from hapose.pipelines.windows import apply_speed
+
+    rng = np.random.default_rng(1)
+    world = rng.uniform(-20, 20, size=(40, 3))  # points in scan 1's frame
+    poses = np.stack([make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.02 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)])
+    scans = []
+    for T in poses:
+        Ti = np.linalg.inv(T)
+        scans.append(np.hstack([world @ Ti[:3, :3].T + Ti[:3, 3], np.tile([0.0, 0.0, 1.0], (40, 1))]))
+    points = np.stack(scans).astype(np.float32)
+    q, P = apply_speed(points, poses, np.array([0.3, 0.0, 0.0]))
+    np.testing.assert_array_equal(q[0], points[0])
+    np.testing.assert_array_equal(q[..., 3:], points[..., 3:])
+    for k in range(4):
+        np.testing.assert_allclose(q[k, :, :3].astype(np.float64) @ P[k, :3, :3].T + P[k, :3, 3], world, atol=1e-4)
+        np.testing.assert_allclose(P[k, :3, :3], poses[k, :3, :3], atol=0)
+    # scan k's origin moved 0.3 m a scan along its own x axis
+    np.testing.assert_allclose(P[3, :3, 3], poses[3, :3, 3] + poses[3, :3, :3] @ [0.9, 0, 0], atol=1e-12)
