@@ -6,6 +6,14 @@ then, over the held-out and over the trained-on sequences, how well the predicte
 true one: the correlation of the final scan's yaw on the turning windows, and the spurious yaw on
 the straight ones (median and 90th percentile of |yaw| of the final scan). Pass training
 sequences too (e.g. ``08,09,00,10``) to compare held-out drives with drives the model was fitted on.
+
+Then whether the model reads its motion from the scans at all: the correlation of the predicted
+distance to the final scan with the true one, and what it predicts for a stopped car, each window
+replaced by its first scan W times (each copy sampled anew; truth 0 m). A model that judges the
+speed from what a scene looks like, not from how the scans differ, predicts the same distance for
+those as for the real windows. Last, whether it reads a translation it cannot mistake: windows of
+the first scan's sampled points moved back v m a scan along x (the same points every scan, so a
+sensor going forward 9v m, v = 0, 0.5, 1, 2), and the forward distance it predicts for them.
 """
 
 from __future__ import annotations
@@ -13,16 +21,20 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+import torch
 
 from hapose.model.config import ModelConfig
 from hapose.pipelines.predict import load_model
 from hapose.pipelines.train import _val_specs, blind_guesses, evaluate_windows, is_turning, load_checkpoint, mean_motion
-from hapose.pipelines.windows import WindowDataset
+from hapose.pipelines.windows import WindowDataset, WindowSpec
 from hapose.store import PoseStore
 
 
 def yaw(T: np.ndarray) -> np.ndarray:
     return np.arctan2(T[..., 1, 0], T[..., 0, 0])
+
+
+SHIFTS = (0.0, 0.5, 1.0, 2.0)  # m a scan
 
 
 def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
@@ -35,11 +47,11 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
     guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train]), mcfg.window)
     names = seqs.split(",") if seqs else val
     true_yaw, pred_yaw, turning, held = [], [], [], []
+    true_dist, pred_dist, stopped_dist, shifted = [], [], [], []
     print(f"{ckpt_path} (step {ckpt['step']}) on {location}")
     for name in names:
         specs = _val_specs(store, [name], mcfg.window, tcfg["val_windows"])
-        ds = WindowDataset(location, [name], window=mcfg.window, num_points=mcfg.num_points, sample_range=mcfg.sample_range,
-                           channels=mcfg.in_channels, specs=specs, seed=tcfg["seed"])
+        ds = WindowDataset.for_model(location, [name], mcfg, specs=specs, seed=tcfg["seed"])
         in_val = name in val
 
         def record(p: np.ndarray, g: np.ndarray) -> None:
@@ -47,14 +59,37 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
             pred_yaw.append(yaw(p[-1]))
             turning.append(is_turning(g))
             held.append(in_val)
+            true_dist.append(np.linalg.norm(g[-1, :3, 3]))
+            pred_dist.append(np.linalg.norm(p[-1, :3, 3]))
 
         res = evaluate_windows(model, ds, "cpu", guesses=guesses, on_window=record)
+        stopped = WindowDataset.for_model(location, [name], mcfg, seed=tcfg["seed"],
+                                          specs=[WindowSpec(s.sequence, s.start, 0, s.window) for s in specs])
+        evaluate_windows(model, stopped, "cpu", on_window=lambda p, g: stopped_dist.append(np.linalg.norm(p[-1, :3, 3])))
+        if in_val:
+            for k in range(0, len(stopped), max(1, len(stopped) // 5)):
+                first = stopped[k]["points"][0]
+                steps = np.arange(mcfg.window, dtype=np.float32)[:, None, None]
+                windows = np.stack([first - v * steps * np.eye(first.shape[1], dtype=np.float32)[0] for v in SHIFTS])
+                with torch.no_grad():
+                    shifted.append(model(torch.from_numpy(windows))[:, -1, 0, 3].numpy())
         role = "held out" if in_val else "trained on"
         print(f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
               f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
               f"{res['mean_motion_ape_r']:.4f} rad | identity {res['identity_ape_t']:.3f} m / {res['identity_ape_r']:.4f} rad")
     t, p, turn, held = np.array(true_yaw), np.array(pred_yaw), np.array(turning, dtype=bool), np.array(held, dtype=bool)
+    dt, dp, ds0 = np.array(true_dist), np.array(pred_dist), np.array(stopped_dist)
     for group, sel in (("held-out", held), ("trained-on", ~held)):
+        if sel.sum() > 1:
+            print(f"  {group} windows ({sel.sum()}): distance to the final scan true {dt[sel].mean():.2f} +- "
+                  f"{dt[sel].std():.2f} m, predicted {dp[sel].mean():.2f} +- {dp[sel].std():.2f} m, correlation "
+                  f"{np.corrcoef(dt[sel], dp[sel])[0, 1]:.3f}; on the first scan repeated (a stopped car, truth 0 m) "
+                  f"predicted {ds0[sel].mean():.2f} +- {ds0[sel].std():.2f} m")
+        if group == "held-out" and shifted:
+            pred = np.mean(shifted, axis=0)
+            print(f"  held-out first scans moved v m a scan (the same points; truth {', '.join(f'{(mcfg.window - 1) * v:g}' for v in SHIFTS)} m "
+                  f"forward for v = {', '.join(f'{v:g}' for v in SHIFTS)}): predicted "
+                  f"{', '.join(f'{x:.2f}' for x in pred)} m ({len(shifted)} scans)")
         turn_g, straight_g = sel & turn, sel & ~turn
         if turn_g.sum() > 1:
             print(f"  {group} turning windows ({turn_g.sum()}): yaw of the last scan, correlation predicted/true "
