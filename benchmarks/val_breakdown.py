@@ -13,7 +13,7 @@ replaced by its first scan W times (each copy sampled anew; truth 0 m). A model 
 speed from what a scene looks like, not from how the scans differ, predicts the same distance for
 those as for the real windows. Last, whether it reads a translation it cannot mistake: windows of
 the first scan's sampled points moved back v m a scan along x (the same points every scan, so a
-sensor going forward 9v m, v = 0, 0.5, 1, 2), and the forward distance it predicts for them.
+sensor going forward (W - 1) v m, v = 0, 0.5, 1, 2), and the forward distance it predicts.
 """
 
 from __future__ import annotations
