@@ -48,6 +48,7 @@ def main() -> None:
     )
     from hapose.pipelines.preprocess import run_preprocess
     from hapose.pipelines.train import load_checkpoint
+    from hapose.pipelines.windows import sampling_kwargs
     from hapose.preprocess import load_preprocess_config
     from hapose.store import PoseStore
     from hapose.trajectories import read_kitti_poses
@@ -80,7 +81,7 @@ def main() -> None:
     s = PoseStore(store).sequence(seq)
     valid = s.array("scan_ok").astype(bool)
     pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), mcfg.num_points, mcfg.in_channels,
-                             sample_range=mcfg.sample_range)
+                             **sampling_kwargs(mcfg))
     gt = read_kitti_poses(root / "poses" / f"{seq}.txt")
     path_length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
     rows = []

@@ -261,6 +261,7 @@ def run_predict(
     from hapose.datasets.kitti import parse_sequences
     from hapose.model.config import ModelConfig
     from hapose.pipelines.train import load_checkpoint, resolve_device
+    from hapose.pipelines.windows import sampling_kwargs
     from hapose.store import PoseStore
     from hapose.trajectories import write_kitti_poses, write_text_atomic
 
@@ -295,8 +296,7 @@ def run_predict(
         if len(indices) < 2:
             raise HaposeError(f"sequence {name} in {store_location} has {len(indices)} valid scans; prediction needs at least 2")
         pts = read_sampled_scans(str(store_location), name, indices, mcfg.num_points, mcfg.in_channels,
-                                 seed, num_workers, progress, mcfg.sample_range, mcfg.sampling, mcfg.sampling_pool,
-                                 mcfg.sampling_voxel)
+                                 seed, num_workers, progress, **sampling_kwargs(mcfg))
         t_read = time.perf_counter() - t0
         bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
         t1 = time.perf_counter()
@@ -330,9 +330,7 @@ def run_predict(
             "store_fingerprint": store.fingerprint,
             "trained_on_store": ckpt["store_fingerprint"],
             "parameters": {"window": W, "stride": S, "batch_size": batch_size, "device": dev, "stitch": stitch,
-                           "num_points": mcfg.num_points, "sample_range": mcfg.sample_range,
-                           "sampling": mcfg.sampling, "sampling_pool": mcfg.sampling_pool,
-                           "sampling_voxel": mcfg.sampling_voxel, "seed": seed},
+                           "num_points": mcfg.num_points, **sampling_kwargs(mcfg), "seed": seed},
             "sequences": report.sequences,
             "seconds": report.seconds,
             "scans_per_second": report.scans_per_second,

@@ -206,6 +206,13 @@ def apply_speed(points: np.ndarray, poses: np.ndarray, velocity: np.ndarray) -> 
     return points, poses
 
 
+def sampling_kwargs(mcfg) -> dict:
+    """How a network of config ``mcfg`` (a :class:`hapose.model.ModelConfig`) samples its points,
+    as the keywords of :class:`WindowDataset` and :func:`hapose.pipelines.predict.read_sampled_scans`."""
+    return {"sample_range": mcfg.sample_range, "sampling": mcfg.sampling, "sampling_pool": mcfg.sampling_pool,
+            "sampling_voxel": mcfg.sampling_voxel}
+
+
 class WindowDataset:
     """Windows of a store as ``{"points": (W, M, C) float32, "poses": (W, 4, 4) float32, ...}``.
 
@@ -293,9 +300,8 @@ class WindowDataset:
     def for_model(cls, location: str, sequences: list[str], mcfg, **kw) -> "WindowDataset":
         """The dataset that feeds a network of config ``mcfg`` (a :class:`hapose.model.ModelConfig`):
         its window, point count, sampling and input channels; ``kw`` as for the constructor."""
-        return cls(location, sequences, window=mcfg.window, num_points=mcfg.num_points, sample_range=mcfg.sample_range,
-                   sampling=mcfg.sampling, sampling_pool=mcfg.sampling_pool, sampling_voxel=mcfg.sampling_voxel,
-                   channels=mcfg.in_channels, **kw)
+        return cls(location, sequences, window=mcfg.window, num_points=mcfg.num_points, channels=mcfg.in_channels,
+                   **sampling_kwargs(mcfg), **kw)
 
     def num_windows(self, stride: int = 1) -> int:
         return sum(len(self._starts.get((n, stride), [])) for n in self.sequences)
