@@ -36,10 +36,23 @@ class ModelConfig(StrictModel):
         encoder_norm: the encoder's normalisation after each convolution: ``group`` (GroupNorm
             over a channel group and all the points of a scan), ``point`` (LayerNorm over the
             channels of each point alone) or ``none``.
+        cross_scan: ``none`` (the paper: a scan's points meet no other scan's before its vector
+            is selected), ``previous`` or ``first``: join to each point's input features those of
+            :class:`~hapose.model.encoder.CrossScanEdges`, its ``cross_k`` nearest points in the
+            previous scan of the window (the first scan: in itself) or in the first scan, as
+            offsets and point-to-plane residuals over ``cross_scale`` m, lifted to
+            ``cross_channels``; max- and mean-pooled over the points, they also join the scan's
+            vector after feature selection. Not in the paper.
+        cross_points: the reference scan's points for ``cross_scan``: 0, its M sampled points;
+            R > M, every scan is sampled to R points, the first M of which are its own input and
+            all R the reference its successors look into (nearest-neighbour residuals to a denser
+            reference resolve a smaller motion).
         dgcnn_channels: output widths of the EdgeConv layers (their outputs are concatenated).
         embed_dim: width of the per-point embeddings and of both attention stages.
         point_heads, point_layers, point_ff: stage 1, self-attention among a scan's points.
         top_s: S, the top-S values per channel kept by feature selection (1 = max pooling).
+        mean_pool: join the mean of each channel over the points to the top-S values (a sum over
+            the points, as a least-squares fit of residuals needs; max pooling keeps extremes).
         scan_heads, scan_layers, scan_ff: stage 2, attention across the scans of a window.
         scan_attention: ``masked`` lets a scan attend only to the others (the paper's A_kl is
             defined for k != l); ``full`` lets it attend to itself too.
@@ -49,6 +62,9 @@ class ModelConfig(StrictModel):
             ``difference_scale``: the motion signal with its magnitude, zero for a stopped car,
             which the concatenated pair leaves the MLP to find under what the scenes look like.
         difference_scale: that factor (a relative change of 1 / scale comes in at unit scale).
+        decoder_steps: ``absolute``, the decoder maps (scan k, scan 1) to scan k's pose in scan
+            1's frame (the paper); ``incremental``, it maps (scan k, scan k - 1) to the step
+            ``T_{k-1,k}`` and the poses are their products along the window.
         rotation: ``6d`` (Gram-Schmidt, ``roma.special_gramschmidt``) or ``9d``
             (``roma.special_procrustes``).
         translation_scale: metres per unit of the decoder's translation output.
@@ -67,11 +83,17 @@ class ModelConfig(StrictModel):
     dgcnn_k: int = Field(20, ge=1)
     first_graph: Literal["features", "xyz"] = "features"
     encoder_norm: Literal["group", "point", "none"] = "group"
+    cross_scan: Literal["none", "previous", "first"] = "none"
+    cross_k: int = Field(4, ge=1)
+    cross_channels: int = Field(32, ge=1)
+    cross_scale: float = Field(2.0, gt=0)
+    cross_points: int = Field(0, ge=0)
     dgcnn_channels: tuple[int, ...] = (64, 64, 128, 256)
     embed_dim: int = Field(256, ge=8)
     point_heads: int = Field(4, ge=1)
     point_layers: int = Field(4, ge=0)
     point_ff: int = Field(512, ge=8)
+    mean_pool: bool = False
     top_s: int = Field(1, ge=1)
     scan_heads: int = Field(4, ge=1)
     scan_layers: int = Field(4, ge=1)
@@ -80,6 +102,7 @@ class ModelConfig(StrictModel):
     decoder_hidden: tuple[int, int] = (256, 128)
     decoder_difference: bool = False
     difference_scale: float = Field(10.0, gt=0)
+    decoder_steps: Literal["absolute", "incremental"] = "absolute"
     rotation: Literal["6d", "9d"] = "6d"
     translation_scale: float = Field(1.0, gt=0)
     dropout: float = Field(0.0, ge=0.0, lt=1.0)
@@ -91,6 +114,10 @@ class ModelConfig(StrictModel):
                 raise ValueError(f"embed_dim {self.embed_dim} is not divisible by {name} {heads}")
         if self.dgcnn_k >= self.num_points:
             raise ValueError(f"dgcnn_k {self.dgcnn_k} must be smaller than num_points {self.num_points}")
+        if self.cross_k > self.num_points:
+            raise ValueError(f"cross_k {self.cross_k} exceeds num_points {self.num_points}")
+        if self.cross_points and self.cross_points < self.num_points:
+            raise ValueError(f"cross_points {self.cross_points} is fewer than num_points {self.num_points}")
         if self.top_s > self.num_points:
             raise ValueError(f"top_s {self.top_s} exceeds num_points {self.num_points}")
         if not self.dgcnn_channels:
@@ -101,3 +128,11 @@ class ModelConfig(StrictModel):
     def in_channels(self) -> int:
         """Channels read from the store: x y z nx ny nz (+ reflectance)."""
         return 7 if self.use_reflectance else 6
+
+    @property
+    def sampled_points(self) -> int:
+        """Points sampled per scan for the network's input: M, or ``cross_points`` when the
+        cross-scan reference is denser (the first M are the scan's own)."""
+        if self.cross_scan != "none" and self.cross_points:
+            return self.cross_points
+        return self.num_points

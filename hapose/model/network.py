@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from hapose.model.config import ModelConfig
-from hapose.model.encoder import ScanEncoder
+from hapose.model.encoder import CrossScanEdges, ScanEncoder, reference_scans
 
 
 def _transformer(dim: int, heads: int, ff: int, layers: int, dropout: float) -> nn.TransformerEncoder:
@@ -31,7 +31,9 @@ def top_s_select(features: torch.Tensor, s: int) -> torch.Tensor:
 
 
 class PoseDecoder(nn.Module):
-    """Two-stage MLP from (scan feature, first-scan feature) to a rigid pose.
+    """Two-stage MLP from (scan feature, reference-scan feature) to a rigid pose: the reference
+    is the first scan (the pose in its frame) or, with ``decoder_steps: incremental``, the
+    previous one (the step from it).
 
     Outputs 3 translation features and 6 (Gram-Schmidt) or 9 (Procrustes) rotation features; the
     last layer starts at the identity so an untrained network predicts no motion.
@@ -88,12 +90,17 @@ class HAPoseNet(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
-        self.encoder = ScanEncoder(cfg)
         D = cfg.embed_dim
+        self.cross = None
+        n_sel = (cfg.top_s + int(cfg.mean_pool)) * D
+        if cfg.cross_scan != "none":
+            self.cross = CrossScanEdges(cfg.cross_channels, cfg.cross_k, cfg.cross_scale)
+            n_sel += 2 * cfg.cross_channels
+        self.encoder = ScanEncoder(cfg, cfg.cross_channels if self.cross is not None else 0)
         self.point_attention = (
             _transformer(D, cfg.point_heads, cfg.point_ff, cfg.point_layers, cfg.dropout) if cfg.point_layers else nn.Identity()
         )
-        self.select = nn.Linear(cfg.top_s * D, D) if cfg.top_s > 1 else nn.Identity()
+        self.select = nn.Linear(n_sel, D) if n_sel > D else nn.Identity()
         self.scan_position = nn.Embedding(cfg.window, D)
         self.scan_attention = _transformer(D, cfg.scan_heads, cfg.scan_ff, cfg.scan_layers, cfg.dropout)
         self.out_norm = nn.LayerNorm(D)
@@ -106,8 +113,24 @@ class HAPoseNet(nn.Module):
         if W > self.cfg.window:
             raise ValueError(f"window of {W} scans exceeds the training window {self.cfg.window}")
         x = points.reshape(B * W, M, C)[..., : self.cfg.in_channels]
-        x = self.point_attention(self.encoder(x))
-        s = self.select(top_s_select(x, self.cfg.top_s)).reshape(B, W, -1)
+        cross = None
+        if self.cross is not None:
+            # each point's nearest points in its reference scan (all of that scan's rows; its own
+            # input is its first num_points of them)
+            full = x
+            x = x[:, : self.cfg.num_points] if self.cfg.cross_points else x
+            ref = reference_scans(B * W, W, self.cfg.cross_scan, points.device)
+            cross = self.cross(x[..., :3], x[..., 3:6], ref, full[..., :3], full[..., 3:6])  # (N, c, M)
+        x = self.point_attention(self.encoder(x, cross))
+        parts = [top_s_select(x, self.cfg.top_s)]
+        if self.cfg.mean_pool:
+            parts.append(x.mean(dim=1))
+        if cross is not None:
+            # also straight into the scan's vector, past the encoder's norms: what the residuals
+            # of all its points share is the motion (max for the extremes, mean for a sum over
+            # the points, as a least-squares fit of the residuals is)
+            parts += [cross.max(dim=-1).values, cross.mean(dim=-1)]
+        s = self.select(torch.cat(parts, dim=-1)).reshape(B, W, -1)
         g = s + self.scan_position(torch.arange(W, device=points.device))
         mask = None
         if self.cfg.scan_attention == "masked":
@@ -122,11 +145,20 @@ class HAPoseNet(nn.Module):
         if W == 1:
             return eye.clone()
         h, s = self.scan_features(points, selected=True)
+        incremental = self.cfg.decoder_steps == "incremental"
+        h_ref = h[:, :-1] if incremental else h[:, :1].expand(B, W - 1, h.shape[-1])
+        s_ref = s[:, :-1] if incremental else s[:, :1]
         diff = None
         if self.cfg.decoder_difference:
-            # the change relative to the first scan's vector (its rms over the channels), so that
-            # the speed it carries keeps its magnitude (a norm of the difference would remove it)
-            rms = s[:, :1].pow(2).mean(dim=-1, keepdim=True).sqrt().clamp_min(1e-6)
-            diff = (s[:, 1:] - s[:, :1]) / rms * self.cfg.difference_scale
-        rest = self.decoder(h[:, 1:], h[:, :1].expand(B, W - 1, h.shape[-1]), diff)
+            # the change relative to the reference scan's vector (its rms over the channels), so
+            # that the speed it carries keeps its magnitude (a norm of the difference would remove it)
+            rms = s_ref.pow(2).mean(dim=-1, keepdim=True).sqrt().clamp_min(1e-6)
+            diff = (s[:, 1:] - s_ref) / rms * self.cfg.difference_scale
+        rest = self.decoder(h[:, 1:], h_ref, diff)
+        if incremental:
+            # T_velo1_velok = T_velo1_velo(k-1) @ T_velo(k-1)_velok
+            poses = [eye[:, 0]]
+            for k in range(W - 1):
+                poses.append(poses[-1] @ rest[:, k])
+            return torch.stack(poses, dim=1)
         return torch.cat([eye, rest], dim=1)

@@ -2,7 +2,8 @@ import pytest
 import torch
 
 from hapose.model import HAPoseNet, ModelConfig
-from hapose.model.encoder import EdgeConv, edge_features, knn
+from hapose.geometry import make_se3, rotation_about_axis
+from hapose.model.encoder import EdgeConv, cross_edges, edge_features, knn, reference_scans
 from hapose.model.network import top_s_select
 
 TINY = dict(num_points=64, window=6, dgcnn_k=8, normal_lift=(8, 16), dgcnn_channels=(16, 32), embed_dim=32,
@@ -57,7 +58,8 @@ def test_variants_run_and_differ():
     base = net()(x)
     for kw in ({"scan_attention": "full"}, {"rotation": "9d"}, {"top_s": 4}, {"use_reflectance": True}, {"point_layers": 0},
                {"decoder_difference": True}, {"first_graph": "xyz"}, {"encoder_norm": "point"},
-               {"encoder_norm": "none"}):
+               {"encoder_norm": "none"}, {"cross_scan": "previous"}, {"cross_scan": "first"},
+               {"decoder_steps": "incremental"}, {"decoder_steps": "incremental", "decoder_difference": True}):
         out = net(**kw)(x)
         assert out.shape == base.shape and torch.isfinite(out).all(), kw
     # Masked and full attention are different functions of the same weights.
@@ -128,3 +130,85 @@ def test_config_rejects_bad_sizes():
         ModelConfig(**{**TINY, "embed_dim": 30})
     with pytest.raises(ValueError, match="dgcnn_k 64 must be smaller than num_points 64"):
         ModelConfig(**{**TINY, "dgcnn_k": 64})
+    with pytest.raises(ValueError, match="cross_k 65 exceeds num_points 64"):
+        ModelConfig(**{**TINY, "cross_k": 65})
+
+
+def test_reference_scans_previous_and_first():
+    assert reference_scans(6, 3, "previous").tolist() == [0, 0, 1, 3, 3, 4]
+    assert reference_scans(6, 3, "first").tolist() == [0, 0, 0, 3, 3, 3]
+
+
+def test_cross_edges_are_offsets_and_point_to_plane_residuals_to_the_nearest_reference_points():
+    # A wall x = 10 sampled on a 1 m grid, normals towards the sensor (-x); the reference scan is
+    # the same wall 0.3 m nearer (the car drove 0.3 m forward) and 0.2 m along it.
+    yz = torch.stack(torch.meshgrid(torch.arange(5.0), torch.arange(4.0), indexing="ij"), -1).reshape(-1, 2)
+    wall = torch.cat([torch.full((20, 1), 10.0), yz], dim=1)
+    normals = torch.tensor([-1.0, 0, 0]).expand(20, 3)
+    xyz = torch.stack([wall, wall + torch.tensor([-0.3, 0.2, 0.0])])  # scan 0: reference, scan 1
+    e = cross_edges(xyz, torch.stack([normals, normals]), torch.tensor([0, 0]), k=2, scale=2.0)
+    assert e.shape == (2, 20, 2, 11)
+    first = e[1, :, 0]  # scan 1's nearest reference point: its own before the move
+    torch.testing.assert_close(first[:, :3], torch.tensor([0.3, -0.2, 0.0]).expand(20, 3) / 2)
+    # n . d: the 0.3 m the wall came nearer (over the scale), whichever neighbour along the wall
+    torch.testing.assert_close(e[1, :, :, 3], torch.full((20, 2), -0.15))
+    torch.testing.assert_close(e[1, :, :, 4], torch.full((20, 2), -0.15))
+    torch.testing.assert_close(e[1, :, 0, 5:], torch.tensor([-1.0, 0, 0, -1, 0, 0]).expand(20, 6))
+    assert (e[1, :, 1, :3].norm(dim=-1) > first[:, :3].norm(dim=-1)).all()  # nearest first
+    torch.testing.assert_close(e[0, :, 0, :5], torch.zeros(20, 5))  # the reference in itself
+
+
+def test_cross_scan_lets_a_scan_see_its_reference():
+    x = scans()
+    y = x.clone()
+    y[:, 0, :, :3] += 0.5  # move the first scan's points; the selected vectors precede stage 2
+    for mode, changed in (("none", [0]), ("previous", [0, 1]), ("first", [0, 1, 2, 3, 4, 5])):
+        n = net(cross_scan=mode)
+        _, s_x = n.scan_features(x, selected=True)
+        _, s_y = n.scan_features(y, selected=True)
+        moved = [w for w in range(6) if not torch.allclose(s_x[:, w], s_y[:, w])]
+        assert moved == changed, mode
+
+
+def test_incremental_decoder_composes_its_steps_along_the_window():
+    n = net(decoder_steps="incremental")
+    step = torch.from_numpy(make_se3(rotation_about_axis([0, 0, 1], 0.1), [1.0, 0.2, 0.0])).float()
+    seen = {}
+
+    def decoder(h, h_ref, diff):
+        seen["h"], seen["h_ref"] = h, h_ref
+        return step.expand(*h.shape[:-1], 4, 4)
+
+    n.decoder.forward = decoder
+    x = scans()
+    out = n(x)
+    h = n.scan_features(x)
+    torch.testing.assert_close(seen["h"], h[:, 1:])
+    torch.testing.assert_close(seen["h_ref"], h[:, :-1])  # scan k's step from scan k - 1
+    want = torch.eye(4)
+    for k in range(6):
+        torch.testing.assert_close(out[:, k], want.expand(2, 4, 4), atol=1e-5, rtol=0)
+        want = want @ step
+
+
+def test_a_denser_cross_scan_reference():
+    cfg = ModelConfig(**{**TINY, "cross_scan": "previous", "cross_points": 96})
+    assert (cfg.sampled_points, ModelConfig(**TINY, cross_points=96).sampled_points) == (96, 64)
+    n = net(cross_scan="previous", cross_points=96, mean_pool=True)
+    x = scans(M=96)
+    y = x.clone()
+    y[:, 2, 64:, :3] += 0.5  # scan 2's reference rows only: what scan 3 looks into
+    _, s_x = n.scan_features(x, selected=True)
+    _, s_y = n.scan_features(y, selected=True)
+    assert [w for w in range(6) if not torch.allclose(s_x[:, w], s_y[:, w])] == [3]
+    assert n(x).shape == (2, 6, 4, 4)
+    with pytest.raises(ValueError, match="cross_points 32 is fewer than num_points 64"):
+        ModelConfig(**{**TINY, "cross_points": 32})
+
+
+def test_mean_pooling_joins_the_mean_over_the_points():
+    n = net(mean_pool=True)
+    x = scans()
+    feats = n.point_attention(n.encoder(x.reshape(12, 64, 7)[..., :6]))
+    want = n.select(torch.cat([feats.max(dim=1).values, feats.mean(dim=1)], dim=-1)).reshape(2, 6, -1)
+    torch.testing.assert_close(n.scan_features(x, selected=True)[1], want)
