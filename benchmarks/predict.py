@@ -80,7 +80,7 @@ def main() -> None:
     mcfg = model.cfg
     s = PoseStore(store).sequence(seq)
     valid = s.array("scan_ok").astype(bool)
-    pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), mcfg.num_points, mcfg.in_channels,
+    pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), mcfg.sampled_points, mcfg.in_channels,
                              **sampling_kwargs(mcfg))
     gt = read_kitti_poses(root / "poses" / f"{seq}.txt")
     path_length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))

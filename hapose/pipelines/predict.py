@@ -158,8 +158,9 @@ class _ScanReader:
 
     def __init__(self, location: str, name: str, indices: np.ndarray, num_points: int, channels: int, seed: int,
                  sample_range: float | None = None, sampling: str = "random", sampling_pool: int = 4,
-                 sampling_voxel: float = 3.0):
+                 sampling_voxel: float = 3.0, lead: int = 0):
         self.location, self.name, self.indices = location, name, indices
+        self.lead = lead
         self.num_points, self.channels, self.seed, self.sample_range = num_points, channels, seed, sample_range
         self.sampling, self.sampling_pool, self.sampling_voxel = sampling, sampling_pool, sampling_voxel
         self._group = None
@@ -177,7 +178,7 @@ class _ScanReader:
         n = int(self._group["num_points"][i])
         scan = np.asarray(self._group["points"][i, :n, : self.channels])
         return sample_points(scan, self.num_points, np.random.default_rng([self.seed, i]), self.sample_range,
-                             self.sampling, self.sampling_pool, self.sampling_voxel).astype(np.float32)
+                             self.sampling, self.sampling_pool, self.sampling_voxel, self.lead).astype(np.float32)
 
 
 def predict_windows(model, points: np.ndarray, window: int, stride: int, batch_size: int = 16, device: str = "cpu", on_scans=None):
@@ -213,15 +214,15 @@ def predict_windows(model, points: np.ndarray, window: int, stride: int, batch_s
 def read_sampled_scans(location: str, name: str, indices: np.ndarray, num_points: int, channels: int,
                        seed: int = 0, num_workers: int = 2, progress: bool = False,
                        sample_range: float | None = None, sampling: str = "random", sampling_pool: int = 4,
-                       sampling_voxel: float = 3.0) -> np.ndarray:
+                       sampling_voxel: float = 3.0, lead: int = 0) -> np.ndarray:
     """``(len(indices), M, C)`` float32: each scan's M points sampled with seed (seed, scan index),
     within ``sample_range`` of the sensor when given, by ``sampling`` (with ``sampling_pool`` and
-    ``sampling_voxel``; :func:`hapose.pipelines.windows.sample_scans`)."""
+    ``sampling_voxel``, the first ``lead`` a sample of their own; :func:`hapose.pipelines.windows.sample_scans`)."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     reader = _ScanReader(location, name, indices, num_points, channels, seed, sample_range, sampling, sampling_pool,
-                         sampling_voxel)
+                         sampling_voxel, lead)
     loader = DataLoader(reader, batch_size=64, num_workers=num_workers, collate_fn=np.stack)
     return np.concatenate(list(tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False)))
 
@@ -295,7 +296,7 @@ def run_predict(
         indices = np.flatnonzero(valid)
         if len(indices) < 2:
             raise HaposeError(f"sequence {name} in {store_location} has {len(indices)} valid scans; prediction needs at least 2")
-        pts = read_sampled_scans(str(store_location), name, indices, mcfg.num_points, mcfg.in_channels,
+        pts = read_sampled_scans(str(store_location), name, indices, mcfg.sampled_points, mcfg.in_channels,
                                  seed, num_workers, progress, **sampling_kwargs(mcfg))
         t_read = time.perf_counter() - t0
         bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
@@ -330,7 +331,8 @@ def run_predict(
             "store_fingerprint": store.fingerprint,
             "trained_on_store": ckpt["store_fingerprint"],
             "parameters": {"window": W, "stride": S, "batch_size": batch_size, "device": dev, "stitch": stitch,
-                           "num_points": mcfg.num_points, **sampling_kwargs(mcfg), "seed": seed},
+                           "num_points": mcfg.num_points, "sampled_points": mcfg.sampled_points,
+                           **sampling_kwargs(mcfg), "seed": seed},
             "sequences": report.sequences,
             "seconds": report.seconds,
             "scans_per_second": report.scans_per_second,

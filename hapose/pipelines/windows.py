@@ -77,7 +77,15 @@ def _cell_priority(cells: np.ndarray) -> np.ndarray:
     return h
 
 
-def voxel_sample(points: np.ndarray, num: int, size: float) -> np.ndarray:
+def _lead_order(idx: np.ndarray, lead: int) -> np.ndarray:
+    """Rows ``idx`` (in the order a sampler took them) in increasing order, the first ``lead``
+    and the rest apart: the first ``lead`` rows stay a sample of ``lead`` by the same method."""
+    if not lead or lead >= len(idx):
+        return np.sort(idx)
+    return np.concatenate([np.sort(idx[:lead]), np.sort(idx[lead:])])
+
+
+def voxel_sample(points: np.ndarray, num: int, size: float, lead: int = 0) -> np.ndarray:
     """``num`` cell means of a grid of ``size`` m cubes fixed to the sensor frame.
 
     Each occupied cell gives the mean of its rows (normals, columns 3-5, renormalised). Where more
@@ -85,6 +93,8 @@ def voxel_sample(points: np.ndarray, num: int, size: float) -> np.ndarray:
     their grid index are kept; where fewer, the cells repeat (max pooling does not see copies).
     Deterministic: the same scan gives the same points, and as the sensor moves a compact object
     stays one cell mean that moves with it, while a wall along the motion keeps the same cells.
+    With ``lead``, the first ``lead`` rows are the cells of the highest priority (the
+    ``voxel_sample`` of ``lead``).
     """
     cells = np.floor(points[:, :3] / size).astype(np.int64)
     # one int64 key per cell (21 bits an axis: +-1e6 cells), unique in 1-D, much faster than rows
@@ -96,7 +106,10 @@ def voxel_sample(points: np.ndarray, num: int, size: float) -> np.ndarray:
     if points.shape[1] >= 6:
         norm = np.linalg.norm(means[:, 3:6], axis=1, keepdims=True)
         means[:, 3:6] = np.where(norm > 1e-6, means[:, 3:6] / np.maximum(norm, 1e-6), means[:, 3:6])
-    if len(means) > num:
+    if lead:
+        order = np.argsort(_cell_priority(uniq), kind="stable")
+        means = means[_lead_order(order[np.arange(num) % len(order)], lead)]
+    elif len(means) > num:
         means = means[np.sort(np.argsort(_cell_priority(uniq), kind="stable")[:num])]
     elif len(means) < num:
         means = means[np.arange(num) % len(means)]
@@ -104,7 +117,7 @@ def voxel_sample(points: np.ndarray, num: int, size: float) -> np.ndarray:
 
 
 def sample_scans(scans: list[np.ndarray], num: int, rng: np.random.Generator, max_range: float | None = None,
-                 method: str = "random", pool: int = 4, voxel: float = 3.0) -> list[np.ndarray]:
+                 method: str = "random", pool: int = 4, voxel: float = 3.0, lead: int = 0) -> list[np.ndarray]:
     """``num`` rows of each scan ``(n, C)``: without replacement when ``n >= num``, else with.
 
     With ``max_range``, only from the rows nearer than that to the sensor (columns 0-2), or from
@@ -114,6 +127,9 @@ def sample_scans(scans: list[np.ndarray], num: int, rng: np.random.Generator, ma
     few points of small isolated objects (poles, trunks, car ends) that random draws mostly miss.
     The scans' farthest-point samplings run together, one vectorised pass for all of them.
     ``"voxel"`` takes cell means of a ``voxel`` m grid (:func:`voxel_sample`), no randomness.
+    With ``lead``, the first ``lead`` rows of each are themselves a sample of ``lead`` by the same
+    method (the first drawn, the first taken by farthest-point sampling, the cells of the highest
+    priority), the rest a denser sampling of the same scan (a cross-scan reference).
     """
     if method not in ("random", "farthest", "voxel"):
         raise ValueError(f"unknown sampling method {method!r}; expected random, farthest or voxel")
@@ -131,7 +147,7 @@ def sample_scans(scans: list[np.ndarray], num: int, rng: np.random.Generator, ma
         if n == 0:
             out[s] = np.zeros((num, points.shape[1]), dtype=np.float32)
         elif method == "voxel":
-            out[s] = voxel_sample(points, num, voxel)
+            out[s] = voxel_sample(points, num, voxel, lead)
         elif method == "farthest" and n > num:
             rows = rng.choice(n, size=min(n, pool * num), replace=False)
             # Scans with fewer rows than the pool repeat some: a copy of a row taken is at
@@ -139,19 +155,19 @@ def sample_scans(scans: list[np.ndarray], num: int, rng: np.random.Generator, ma
             rows = np.concatenate([rows, rng.choice(rows, size=pool * num - len(rows))])
             pools.append((s, points[rows]))
         else:
-            out[s] = points[np.sort(rng.choice(n, size=num, replace=n < num))]
+            out[s] = points[_lead_order(rng.choice(n, size=num, replace=n < num), lead)]
     if pools:
         xyz = np.stack([p[:, :3] for _, p in pools])
         idx = farthest_point_indices(xyz, num, rng.integers(xyz.shape[1], size=len(pools)))
         for (s, p), taken in zip(pools, idx):
-            out[s] = p[np.sort(taken)]
+            out[s] = p[_lead_order(taken, lead)]
     return out  # type: ignore[return-value]
 
 
 def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, max_range: float | None = None,
-                  method: str = "random", pool: int = 4, voxel: float = 3.0) -> np.ndarray:
+                  method: str = "random", pool: int = 4, voxel: float = 3.0, lead: int = 0) -> np.ndarray:
     """One scan's ``num`` rows (:func:`sample_scans`)."""
-    return sample_scans([points], num, rng, max_range, method, pool, voxel)[0]
+    return sample_scans([points], num, rng, max_range, method, pool, voxel, lead)[0]
 
 
 def apply_yaw_rate(points: np.ndarray, poses: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
@@ -208,9 +224,11 @@ def apply_speed(points: np.ndarray, poses: np.ndarray, velocity: np.ndarray) -> 
 
 def sampling_kwargs(mcfg) -> dict:
     """How a network of config ``mcfg`` (a :class:`hapose.model.ModelConfig`) samples its points,
-    as the keywords of :class:`WindowDataset` and :func:`hapose.pipelines.predict.read_sampled_scans`."""
+    as the keywords of :class:`WindowDataset` and :func:`hapose.pipelines.predict.read_sampled_scans`
+    beside ``num_points=mcfg.sampled_points``."""
+    lead = mcfg.num_points if mcfg.sampled_points > mcfg.num_points else 0
     return {"sample_range": mcfg.sample_range, "sampling": mcfg.sampling, "sampling_pool": mcfg.sampling_pool,
-            "sampling_voxel": mcfg.sampling_voxel}
+            "sampling_voxel": mcfg.sampling_voxel, "lead": lead}
 
 
 class WindowDataset:
@@ -224,8 +242,8 @@ class WindowDataset:
         window: W.
         num_points: M points sampled per scan from its valid rows.
         sample_range: sample them within this distance of the sensor (:func:`sample_points`).
-        sampling, sampling_pool, sampling_voxel: how (:func:`sample_scans`' ``method``, ``pool``
-            and ``voxel``).
+        sampling, sampling_pool, sampling_voxel, lead: how (:func:`sample_scans`' ``method``,
+            ``pool``, ``voxel`` and ``lead``).
         channels: how many leading store channels to return (6: x y z nx ny nz; 7: + reflectance).
         length: items of a random-window dataset (``specs`` None).
         seed: the data seed.
@@ -252,6 +270,7 @@ class WindowDataset:
         sampling: str = "random",
         sampling_pool: int = 4,
         sampling_voxel: float = 3.0,
+        lead: int = 0,
         channels: int = 6,
         length: int = 0,
         seed: int = 0,
@@ -271,6 +290,7 @@ class WindowDataset:
         self.num_points = num_points
         self.sample_range = sample_range
         self.sampling, self.sampling_pool, self.sampling_voxel = sampling, sampling_pool, sampling_voxel
+        self.lead = lead
         self.channels = channels
         self.seed = seed
         self.rotate_z = rotate_z
@@ -300,7 +320,7 @@ class WindowDataset:
     def for_model(cls, location: str, sequences: list[str], mcfg, **kw) -> "WindowDataset":
         """The dataset that feeds a network of config ``mcfg`` (a :class:`hapose.model.ModelConfig`):
         its window, point count, sampling and input channels; ``kw`` as for the constructor."""
-        return cls(location, sequences, window=mcfg.window, num_points=mcfg.num_points, channels=mcfg.in_channels,
+        return cls(location, sequences, window=mcfg.window, num_points=mcfg.sampled_points, channels=mcfg.in_channels,
                    **sampling_kwargs(mcfg), **kw)
 
     def num_windows(self, stride: int = 1) -> int:
@@ -335,7 +355,7 @@ class WindowDataset:
             indices = indices[::-1]
         scans = [np.asarray(g["points"][int(i), : int(counts[int(i)]), : self.channels]) for i in indices]
         pts = sample_scans(scans, self.num_points, rng, self.sample_range, self.sampling, self.sampling_pool,
-                           self.sampling_voxel)
+                           self.sampling_voxel, self.lead)
         points = np.stack(pts).astype(np.float32)  # (W, M, C)
         P = self._poses[spec.sequence][indices]
         poses = np.linalg.inv(P[0]) @ P

@@ -103,6 +103,26 @@ def test_farthest_sampling_of_small_scans_and_unknown_methods():
         sample_points(pts, 4, rng, method="grid")
 
 
+def test_a_lead_keeps_the_first_rows_a_sample_of_their_own():
+    rng = np.random.default_rng(5)
+    pts = np.c_[np.arange(1000.0), rng.uniform(-60, 60, (1000, 2)), np.tile([0, 0, 1.0], (1000, 1))].astype(np.float32)
+    # random: 400 distinct rows; the first 100 drawn first, in row order, spread over the whole scan
+    out = sample_points(pts, 400, rng, lead=100)
+    assert len(np.unique(out[:, 0])) == 400
+    assert (np.diff(out[:100, 0]) > 0).all() and (np.diff(out[100:, 0]) > 0).all()
+    assert out[:100, 0].max() > 800 and out[:100, 0].min() < 200
+    # voxel: the first 16 are exactly the 16-cell sample, the rest the next cells by priority
+    xyz = np.c_[pts[:, 1:3], np.zeros(1000), pts[:, 3:]].astype(np.float32)
+    dense = voxel_sample(xyz, 64, 10.0, lead=16)
+    np.testing.assert_array_equal(dense[:16], voxel_sample(xyz, 16, 10.0))
+    cells = lambda q: {tuple(c) for c in np.floor(q[:, :3] / 10.0).astype(int)}  # noqa: E731
+    assert cells(dense) == cells(voxel_sample(xyz, 64, 10.0)) and len(cells(dense)) == 64
+    # farthest: the first 8 taken are spread like a farthest-point sample of 8 (from a pool of 4 x 32)
+    line = np.c_[np.arange(1000.0), np.zeros((1000, 5))].astype(np.float32)
+    far = sample_points(line, 32, rng, method="farthest", lead=8)
+    assert np.diff(np.sort(far[:8, 0])).min() > 60 and len(np.unique(far[:, 0])) == 32
+
+
 @pytest.mark.kitti
 def test_items_are_deterministic_and_relative_to_the_first_scan(sample_store):
     ds = WindowDataset(str(sample_store), ["00", "03"], window=5, num_points=32, length=10, seed=3, strides=(1, 2))
@@ -219,3 +239,16 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
         np.testing.assert_allclose(P[k, :3, :3], poses[k, :3, :3], atol=0)
     # scan k's origin moved 0.3 m a scan along its own x axis
     np.testing.assert_allclose(P[3, :3, 3], poses[3, :3, 3] + poses[3, :3, :3] @ [0.9, 0, 0], atol=1e-12)
+
+
+@pytest.mark.kitti
+def test_a_model_with_a_denser_cross_scan_reference_gets_its_rows(sample_store):
+    from hapose.model import ModelConfig
+    from hapose.pipelines.windows import sampling_kwargs
+
+    mcfg = ModelConfig(num_points=32, window=5, dgcnn_k=8, cross_scan="previous", cross_points=128)
+    assert sampling_kwargs(mcfg)["lead"] == 32 and sampling_kwargs(ModelConfig(num_points=32, dgcnn_k=8))["lead"] == 0
+    item = WindowDataset.for_model(str(sample_store), ["00"], mcfg, length=2, seed=1)[0]
+    assert item["points"].shape == (5, 128, 6)
+    for scan in item["points"]:
+        assert len(np.unique(scan, axis=0)) == 128  # drawn without replacement, lead and rest apart
