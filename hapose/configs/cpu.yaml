@@ -16,10 +16,20 @@ model:
   scan_ff: 256
   decoder_hidden: [128, 64]
   translation_scale: 10.0  # decoder units of 10 m: windows span up to ~30 m
+  # Beyond the paper (paper.yaml keeps them off): with one vector per scan before any scan meets
+  # another, this preset never read translation from the scans (a stopped car got the same 7.4 m
+  # as the real windows; docs/training.md). Each point's nearest points in the previous scan
+  # (offsets and point-to-plane residuals, against 1,024 points of it), pooled into the scan's
+  # vector too, and a decoder of steps from the previous scan, composed along the window.
+  cross_scan: previous
+  cross_k: 4
+  cross_points: 1024
+  mean_pool: true
+  decoder_steps: incremental
 train:
-  # 25 minutes at 12 windows/s; slower machines take --steps for their 30 minutes
-  # (docs/training.md: 2,500 at 5.2 windows/s)
-  steps: 4000
+  # 33 minutes on the 2-core machine of docs/training.md (6.4 windows/s with the validations);
+  # a faster or slower machine takes --steps for its 30 minutes
+  steps: 3200
   batch_size: 4
   lr: 0.001
   warmup_steps: 100
@@ -54,3 +64,8 @@ train:
     # drives (correlation 0.996 at the end of the runs in docs/training.md).
     yaw_rate: 0.04
     yaw_fraction: 1.0
+    # Synthetic speed on every window: scan k's frame moved forward by v * k, v uniform in
+    # +-0.5 m, so what a scene looks like no longer tells how fast the car went there. With the
+    # cross-scan edges it turned a network that guessed the speed from the scene into one that
+    # reads it (docs/training.md: 500-step probes, 0.906 m without it, 0.458 m with it).
+    speed: 0.5

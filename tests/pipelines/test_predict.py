@@ -110,7 +110,7 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
     assert T.shape == (11, 4, 4) and np.array_equal(T[0], np.eye(4))
     run = json.loads((out / "run.json").read_text())
     assert run["checkpoint_sha256"].startswith("sha256:") and run["checkpoint_step"] == 2
-    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "num_points": 32, "sample_range": None, "sampling": "random", "sampling_pool": 4, "sampling_voxel": 3.0, "seed": 0}
+    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "num_points": 32, "sampled_points": 1024, "sample_range": None, "sampling": "random", "sampling_pool": 4, "sampling_voxel": 3.0, "lead": 32, "seed": 0}
     assert run["sequences"]["00"]["windows"] == 4  # starts 0, 3, 6, 7
     assert run["store_fingerprint"] == run["trained_on_store"]
     assert report.scans == 21

@@ -176,7 +176,7 @@ def test_overfits_one_real_window(sample_store, tmp_path):
     cfg = load_run_config("cpu", overrides={"train": {
         "steps": 150, "batch_size": 2, "lr": 1e-3, "warmup_steps": 20, "num_workers": 0, "log_every": 50,
         "val_every": 150, "checkpoint_every": 150, "val_sequences": ["07"], "train_sequences": ["07"], "val_windows": 1,
-        "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0}}})
+        "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0, "speed": 0.0}}})
     report = run_train(sample_store, tmp_path / "overfit", cfg, progress=False)
     v = report.last_validation
     assert v["windows"] == 1
