@@ -2,10 +2,16 @@
 
 Each preset runs in its own process (so peak memory is its own) for a few steps on a store of the
 real KITTI sample (preprocessed with the ``fast`` preset unless ``--store`` is given). Windows/s is
-the median over the steps after two warm-up steps; peak memory is the process's maximum RSS on CPU
+the median over the steps after two warm-up steps (M: points a scan encodes; rows: points
+sampled a scan, more with a denser cross-scan reference); peak memory is the process's maximum RSS on CPU
 and ``torch.cuda.max_memory_allocated`` on CUDA.
 
 Usage: ``python benchmarks/train.py [--presets cpu paper] [--steps 8] [--device cpu|cuda] [--store S]``
+
+A preset may be given as ``PRESET:FILE.yaml``, the preset with that file's ``model`` and ``train``
+options over it, to measure a variant beside it in one run: ``--presets cpu
+cpu:benchmarks/configs/cpu_without_extensions.yaml`` gives the cost of the ``cpu`` preset's
+cross-scan edges, mean pooling and incremental decoder.
 """
 
 from __future__ import annotations
@@ -26,9 +32,14 @@ def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
 
     from hapose.pipelines.train import load_run_config, run_train
 
-    cfg = load_run_config(preset, overrides={"train": {"steps": steps, "log_every": 1, "val_every": 10**9,
-                                                       "checkpoint_every": 10**9, "num_workers": 1, "device": device}})
-    run = Path(tempfile.mkdtemp(prefix=f"hapose-train-{preset}-"))
+    import yaml
+
+    name, _, variant = preset.partition(":")
+    extra = yaml.safe_load(Path(variant).read_text()) if variant else {}
+    bench = {"steps": steps, "log_every": 1, "val_every": 10**9, "checkpoint_every": 10**9, "num_workers": 1,
+             "device": device}
+    cfg = load_run_config(name, overrides={"model": extra.get("model", {}), "train": {**extra.get("train", {}), **bench}})
+    run = Path(tempfile.mkdtemp(prefix=f"hapose-train-{name}-"))
     if device == "cuda":
         torch.cuda.reset_peak_memory_stats()
     run_train(store, run, cfg, progress=False)
@@ -36,7 +47,7 @@ def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
     peak = torch.cuda.max_memory_allocated() if device == "cuda" else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     Path(out).write_text(json.dumps({
         "preset": preset, "device": device, "batch_size": cfg.train.batch_size, "window": cfg.model.window,
-        "num_points": cfg.model.num_points, "steps": steps, "windows_per_s": statistics.median(rates[2:] or rates),
+        "num_points": cfg.model.num_points, "sampled_points": cfg.model.sampled_points, "steps": steps, "windows_per_s": statistics.median(rates[2:] or rates),
         "seconds_per_step": cfg.train.batch_size / statistics.median(rates[2:] or rates), "peak_bytes": peak,
         "parameters": sum(p.numel() for p in __import__("hapose.model", fromlist=["HAPoseNet"]).HAPoseNet(cfg.model).parameters()),
     }))
@@ -69,9 +80,10 @@ def main() -> None:
                         "--_worker", preset, out], check=True)
         results.append(json.loads(Path(out).read_text()))
     print(f"training benchmark on {args.device}, {args.steps} steps per preset (median after 2 warm-up steps)")
-    print(f"  {'preset':<7}{'batch':>6}{'W':>4}{'M':>6}{'params':>10}{'windows/s':>11}{'s/step':>8}{'peak mem':>11}")
+    width = max(7, *(len(r["preset"]) + 1 for r in results))
+    print(f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'rows':>6}{'params':>10}{'windows/s':>11}{'s/step':>8}{'peak mem':>11}")
     for r in results:
-        print(f"  {r['preset']:<7}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}{r['parameters']:>10,}"
+        print(f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}{r['sampled_points']:>6}{r['parameters']:>10,}"
               f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{r['peak_bytes'] / 2**30:>9.2f} GiB")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
