@@ -32,7 +32,7 @@ def step_error(query: np.ndarray, reference: np.ndarray, t_true: np.ndarray) -> 
 
 
 def main() -> None:
-    from hapose.geometry import inverse
+    from hapose.geometry import consecutive_relative
     from hapose.store import PoseStore
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -45,12 +45,12 @@ def main() -> None:
     print(f"one point-to-plane translation step, {args.queries} points of scan k against R of scan k - 1 "
           f"(median over {args.pairs} pairs)")
     for name in args.sequences.split(","):
-        seq, g = store.sequence(name), store.root[name]
-        counts, poses = g["num_points"][:], seq.poses
+        seq = store.sequence(name)
+        t_steps = consecutive_relative(seq.poses)[:, :3, 3]  # entry i - 1: scan i in scan i - 1's frame
         rng = np.random.default_rng(0)
-        pairs = rng.integers(1, len(counts), args.pairs)
-        scans = {int(i): np.asarray(g["points"][int(i), : counts[int(i)], :6]) for i in np.r_[pairs, pairs - 1]}
-        steps = [np.linalg.norm((inverse(poses[i - 1]) @ poses[i])[:3, 3]) for i in pairs]
+        pairs = rng.integers(1, len(t_steps) + 1, args.pairs)
+        scans = {int(i): seq.scan(int(i))[:, :6] for i in np.r_[pairs, pairs - 1]}
+        steps = np.linalg.norm(t_steps[pairs - 1], axis=1)
         row = []
         for R in (256, 1024, 4096, 0):
             errs = []
@@ -58,7 +58,7 @@ def main() -> None:
                 a, b = scans[int(i)], scans[int(i) - 1]
                 q = a[rng.choice(len(a), min(args.queries, len(a)), replace=False)]
                 ref = b if R == 0 or R >= len(b) else b[rng.choice(len(b), R, replace=False)]
-                errs.append(step_error(q, ref, (inverse(poses[i - 1]) @ poses[i])[:3, 3]))
+                errs.append(step_error(q, ref, t_steps[i - 1]))
             row.append(f"R={R or 'all'} {np.median(errs):.3f} m")
         print(f"  {name}: true step {np.median(steps):.3f} m | " + ", ".join(row))
 

@@ -106,11 +106,9 @@ def voxel_sample(points: np.ndarray, num: int, size: float, lead: int = 0) -> np
     if points.shape[1] >= 6:
         norm = np.linalg.norm(means[:, 3:6], axis=1, keepdims=True)
         means[:, 3:6] = np.where(norm > 1e-6, means[:, 3:6] / np.maximum(norm, 1e-6), means[:, 3:6])
-    if lead:
+    if lead or len(means) > num:
         order = np.argsort(_cell_priority(uniq), kind="stable")
         means = means[_lead_order(order[np.arange(num) % len(order)], lead)]
-    elif len(means) > num:
-        means = means[np.sort(np.argsort(_cell_priority(uniq), kind="stable")[:num])]
     elif len(means) < num:
         means = means[np.arange(num) % len(means)]
     return means.astype(np.float32)
