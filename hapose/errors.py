@@ -42,3 +42,11 @@ class StoreMismatchError(StoreError):
 
 class IntegrityError(StoreError):
     """Stored data do not match their recorded checksums."""
+
+
+class CheckpointNotFoundError(HaposeError, FileNotFoundError):
+    """No checkpoint file exists at the given path."""
+
+
+class CheckpointError(HaposeError, ValueError):
+    """A file is not a hapose checkpoint, or holds a config this hapose cannot build."""

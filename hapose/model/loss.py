@@ -35,16 +35,16 @@ def pair_indices(window: int, pairs: str = "all") -> tuple[torch.Tensor, torch.T
     return i, j
 
 
-def relative_poses(T_1_k: torch.Tensor, i: torch.Tensor, j: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def relative_poses(T_first_k: torch.Tensor, i: torch.Tensor, j: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Relative motions ``T_i_j = inv(T_1_i) @ T_1_j``: scan j in scan i's frame.
 
     Args:
-        T_1_k: ``(B, W, 4, 4)`` poses in the first scan's frame.
+        T_first_k: ``(B, W, 4, 4)`` poses in the first scan's frame.
 
     Returns:
         ``R_ij (B, P, 3, 3)``, ``t_ij (B, P, 3)`` for the P pairs.
     """
-    R, t = T_1_k[..., :3, :3], T_1_k[..., :3, 3]
+    R, t = T_first_k[..., :3, :3], T_first_k[..., :3, 3]
     R_i_T = R[:, i].transpose(-1, -2)
     R_ij = R_i_T @ R[:, j]
     t_ij = (R_i_T @ (t[:, j] - t[:, i]).unsqueeze(-1)).squeeze(-1)
@@ -55,7 +55,7 @@ def pose_loss(pred: torch.Tensor, gt: torch.Tensor, cfg: LossConfig | None = Non
     """The loss over the pairs of each window.
 
     Args:
-        pred: ``(B, W, 4, 4)`` predicted ``T_velo1_velok``.
+        pred: ``(B, W, 4, 4)`` predicted ``T_first_k``.
         gt: ``(B, W, 4, 4)`` GT in the same convention.
         cfg: weights and pairs.
 

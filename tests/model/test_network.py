@@ -1,18 +1,39 @@
+"""The network: shapes, rigid outputs, each part and each option, built from its config."""
+
 import pytest
 import torch
 
-from hapose.model import HAPoseNet, ModelConfig
 from hapose.geometry import make_se3, rotation_about_axis
-from hapose.model.encoder import EdgeConv, cross_edges, edge_features, knn, reference_scans
-from hapose.model.network import top_s_select
+from hapose.model import HAPoseNet, ModelConfig
+from hapose.model.attention import top_s_select
+from hapose.model.cross_scan import cross_edges, reference_scans
+from hapose.model.encoder import EdgeConv, PointNorm, edge_features, knn
 
-TINY = dict(num_points=64, window=6, dgcnn_k=8, normal_lift=(8, 16), dgcnn_channels=(16, 32), embed_dim=32,
-            point_layers=1, point_ff=64, scan_layers=1, scan_ff=64, decoder_hidden=(32, 16))
+TINY = {"window": 6, "sampling": {"num_points": 64},
+        "encoder": {"k": 8, "normal_lift": (8, 16), "channels": (16, 32), "embed_dim": 32},
+        "attention": {"point_layers": 1, "point_ff": 64, "scan_layers": 1, "scan_ff": 64},
+        "decoder": {"hidden": (32, 16)}}
 
 
-def net(**kw):
+def config(**sections) -> ModelConfig:
+    """TINY with some sections' keys changed: ``config(attention={"top_s": 4})``."""
+    merged = {k: dict(v) if isinstance(v, dict) else v for k, v in TINY.items()}
+    for name, values in sections.items():
+        if isinstance(values, dict):
+            merged[name] = {**merged.get(name, {}), **values}
+        else:
+            merged[name] = values
+    return ModelConfig.model_validate(merged)
+
+
+def net(**sections):
     torch.manual_seed(0)
-    return HAPoseNet(ModelConfig(**{**TINY, **kw})).eval()
+    return HAPoseNet(config(**sections)).eval()
+
+
+def ext(**extensions):
+    """A tiny network with these extensions."""
+    return net(extensions=extensions)
 
 
 def scans(B=2, W=6, M=64, C=7, seed=0):
@@ -53,20 +74,63 @@ def test_point_order_does_not_matter():
     torch.testing.assert_close(n(x[:, :, perm]), n(x), atol=1e-5, rtol=1e-4)
 
 
-def test_variants_run_and_differ():
+def test_each_option_changes_the_output_where_it_should():
     x = scans()
-    base = net()(x)
-    for kw in ({"scan_attention": "full"}, {"rotation": "9d"}, {"top_s": 4}, {"use_reflectance": True}, {"point_layers": 0},
-               {"decoder_difference": True}, {"first_graph": "xyz"}, {"encoder_norm": "point"},
-               {"encoder_norm": "none"}, {"cross_scan": "previous"}, {"cross_scan": "first"},
-               {"decoder_steps": "incremental"}, {"decoder_steps": "incremental", "decoder_difference": True}):
-        out = net(**kw)(x)
-        assert out.shape == base.shape and torch.isfinite(out).all(), kw
-    # Masked and full attention are different functions of the same weights.
-    n = net()
-    masked = n(x)
-    n.cfg = n.cfg.model_copy(update={"scan_attention": "full"})
-    assert not torch.allclose(masked, n(x))
+    base = net()
+    out = base(x)
+    # Outputs of an untrained network sit near the identity; its scan vectors show the change.
+    h = lambda n, points: n.scan_features(points)[0]  # noqa: E731
+    close = lambda a, b: torch.allclose(a, b, atol=1e-4)  # noqa: E731
+    # scan attention: the same weights, masked (the others only) or full (itself too)
+    full = net(attention={"scan_attention": "full"})
+    full.load_state_dict(base.state_dict())
+    assert not close(h(full, x), h(base, x))
+    # reflectance: channel 6 is read only when the encoder takes it (a change shared by every
+    # point would be normalised away: change each point's)
+    y = x.clone()
+    y[..., 6] = torch.rand(y.shape[:-1], generator=torch.Generator().manual_seed(5))
+    assert torch.equal(base(y), out)
+    refl = net(encoder={"use_reflectance": True})
+    assert refl.encoder.lift[0].in_channels == 4 and not close(h(refl, y), h(refl, x))
+    # 9d rotation: 9 rotation features (Procrustes), still rigid
+    r9 = net(decoder={"rotation": "9d"})
+    R = r9(x)[:, 1:, :3, :3]
+    assert r9.decoder.head.out_features == 12
+    torch.testing.assert_close(R @ R.transpose(-1, -2), torch.eye(3).expand_as(R), atol=1e-5, rtol=0)
+    # top-S: the 4 largest values of each channel are selected; the 4th moves the scan's vector
+    t4 = net(attention={"top_s": 4})
+    assert t4.select.in_features == 4 * 32
+    feats = t4.point_attention(t4.encoder(x.reshape(12, 64, 7)[..., :6]))
+    torch.testing.assert_close(t4.scan_features(x)[1], t4.select(top_s_select(feats, 4)).reshape(2, 6, -1))
+    # no point attention: the encoder's embeddings go straight to the selection
+    bare = net(attention={"point_layers": 0})
+    assert isinstance(bare.point_attention, torch.nn.Identity)
+    bare.load_state_dict(base.state_dict(), strict=False)
+    assert not close(h(bare, x), h(base, x))
+    # the encoder's normalisation: its modules, and a different function
+    kinds = {"group": torch.nn.GroupNorm, "point": PointNorm, "none": torch.nn.Identity}
+    for norm, kind in kinds.items():
+        n = ext(encoder_norm=norm)
+        assert isinstance(n.encoder.lift[1], kind) and isinstance(n.encoder.edges[0].post[0], kind), norm
+        if norm != "group":
+            n.load_state_dict(base.state_dict(), strict=False)
+            assert not close(h(n, x), h(base, x)), norm
+    # the decoder's difference input: zero for a stopped car, not for a moving one
+    diff = ext(decoder_difference={"scale": 10.0})
+    assert diff.decoder.mlp[0].in_features == 3 * 32
+    seen = []
+    diff.decoder.register_forward_hook(lambda m, args, o: seen.append(args[2]))
+    stopped = x[:, :1].expand_as(x).clone()
+    diff(stopped), diff(x)
+    assert torch.equal(seen[0], torch.zeros_like(seen[0])) and seen[1].abs().min() > 0
+    # incremental steps with the difference: each scan against the previous one
+    inc = ext(decoder_steps="incremental", decoder_difference={"scale": 10.0})
+    _, sel = inc.scan_features(x)
+    seen.clear()
+    inc.decoder.register_forward_hook(lambda m, args, o: seen.append(args[2]))
+    inc(x)
+    rms = sel[:, :-1].pow(2).mean(dim=-1, keepdim=True).sqrt()
+    torch.testing.assert_close(seen[0], (sel[:, 1:] - sel[:, :-1]) / rms * 10.0)
 
 
 def test_edgeconv_factorisation_equals_the_edge_tensor_conv():
@@ -101,7 +165,7 @@ def test_first_graph_on_xyz_sees_spatial_neighbours_only_in_the_first_layer():
     b[:, 3:6] = torch.nn.functional.normalize(torch.randn(64, 3, generator=torch.Generator().manual_seed(9)), dim=-1)
     idx = {}
     for graph in ("features", "xyz"):
-        encoder = net(first_graph=graph).encoder
+        encoder = ext(first_graph=graph).encoder
         seen = []
         hook = encoder.edges[0].register_forward_hook(lambda m, args, out: seen.append(args))
         for scan in (a, b):
@@ -126,12 +190,14 @@ def test_top_s_selection():
 
 
 def test_config_rejects_bad_sizes():
-    with pytest.raises(ValueError, match="embed_dim 30 is not divisible by point_heads 4"):
-        ModelConfig(**{**TINY, "embed_dim": 30})
-    with pytest.raises(ValueError, match="dgcnn_k 64 must be smaller than num_points 64"):
-        ModelConfig(**{**TINY, "dgcnn_k": 64})
-    with pytest.raises(ValueError, match="cross_k 65 exceeds num_points 64"):
-        ModelConfig(**{**TINY, "cross_k": 65})
+    with pytest.raises(ValueError, match="encoder.embed_dim 30 is not divisible by attention.point_heads 4"):
+        config(encoder={"embed_dim": 30})
+    with pytest.raises(ValueError, match="encoder.k 64 must be smaller than sampling.num_points 64"):
+        config(encoder={"k": 64})
+    with pytest.raises(ValueError, match="extensions.cross_scan.k 65 exceeds sampling.num_points 64"):
+        config(extensions={"cross_scan": {"k": 65}})
+    with pytest.raises(ValueError, match="Extra inputs are not permitted"):
+        config(extensions={"cross_points": 12})
 
 
 def test_reference_scans_previous_and_first():
@@ -162,27 +228,27 @@ def test_cross_scan_lets_a_scan_see_its_reference():
     x = scans()
     y = x.clone()
     y[:, 0, :, :3] += 0.5  # move the first scan's points; the selected vectors precede stage 2
-    for mode, changed in (("none", [0]), ("previous", [0, 1]), ("first", [0, 1, 2, 3, 4, 5])):
-        n = net(cross_scan=mode)
-        _, s_x = n.scan_features(x, selected=True)
-        _, s_y = n.scan_features(y, selected=True)
+    for mode, changed in ((None, [0]), ("previous", [0, 1]), ("first", [0, 1, 2, 3, 4, 5])):
+        n = ext(cross_scan={"reference": mode} if mode else None)
+        _, s_x = n.scan_features(x)
+        _, s_y = n.scan_features(y)
         moved = [w for w in range(6) if not torch.allclose(s_x[:, w], s_y[:, w])]
         assert moved == changed, mode
 
 
 def test_incremental_decoder_composes_its_steps_along_the_window():
-    n = net(decoder_steps="incremental")
+    n = ext(decoder_steps="incremental")
     step = torch.from_numpy(make_se3(rotation_about_axis([0, 0, 1], 0.1), [1.0, 0.2, 0.0])).float()
     seen = {}
 
-    def decoder(h, h_ref, diff):
+    def decoder(h, h_ref):
         seen["h"], seen["h_ref"] = h, h_ref
         return step.expand(*h.shape[:-1], 4, 4)
 
     n.decoder.forward = decoder
     x = scans()
     out = n(x)
-    h = n.scan_features(x)
+    h, _ = n.scan_features(x)
     torch.testing.assert_close(seen["h"], h[:, 1:])
     torch.testing.assert_close(seen["h_ref"], h[:, :-1])  # scan k's step from scan k - 1
     want = torch.eye(4)
@@ -192,23 +258,26 @@ def test_incremental_decoder_composes_its_steps_along_the_window():
 
 
 def test_a_denser_cross_scan_reference():
-    cfg = ModelConfig(**{**TINY, "cross_scan": "previous", "cross_points": 96})
-    assert (cfg.sampled_points, ModelConfig(**TINY, cross_points=96).sampled_points) == (96, 64)
-    n = net(cross_scan="previous", cross_points=96, mean_pool=True)
-    x = scans(M=96)
-    y = x.clone()
-    y[:, 2, 64:, :3] += 0.5  # scan 2's reference rows only: what scan 3 looks into
-    _, s_x = n.scan_features(x, selected=True)
-    _, s_y = n.scan_features(y, selected=True)
+    cfg = config(extensions={"cross_scan": {"reference": "previous", "reference_points": 96}})
+    assert (cfg.reference_points, config().reference_points) == (96, 0)
+    n = ext(cross_scan={"reference": "previous", "reference_points": 96}, mean_pool=True)
+    ref = scans(M=96)
+    x = ref[:, :, :64]
+    moved = ref.clone()
+    moved[:, 2, 64:, :3] += 0.5  # scan 2's reference rows only: what scan 3 looks into
+    _, s_x = n.scan_features(x, ref)
+    _, s_y = n.scan_features(x, moved)
     assert [w for w in range(6) if not torch.allclose(s_x[:, w], s_y[:, w])] == [3]
-    assert n(x).shape == (2, 6, 4, 4)
-    with pytest.raises(ValueError, match="cross_points 32 is fewer than num_points 64"):
-        ModelConfig(**{**TINY, "cross_points": 32})
+    assert n(x, ref).shape == (2, 6, 4, 4)
+    # without reference rows a scan's own input is its reference
+    torch.testing.assert_close(n.scan_features(x)[1], n.scan_features(x, x)[1])
+    with pytest.raises(ValueError, match="extensions.cross_scan.reference_points 32 is fewer than sampling.num_points 64"):
+        config(extensions={"cross_scan": {"reference_points": 32}})
 
 
 def test_mean_pooling_joins_the_mean_over_the_points():
-    n = net(mean_pool=True)
+    n = ext(mean_pool=True)
     x = scans()
     feats = n.point_attention(n.encoder(x.reshape(12, 64, 7)[..., :6]))
     want = n.select(torch.cat([feats.max(dim=1).values, feats.mean(dim=1)], dim=-1)).reshape(2, 6, -1)
-    torch.testing.assert_close(n.scan_features(x, selected=True)[1], want)
+    torch.testing.assert_close(n.scan_features(x)[1], want)
