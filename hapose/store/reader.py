@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,9 +75,13 @@ class StoredSequence:
     def T_cam0_velo(self) -> np.ndarray:
         return self.array("T_cam0_velo")
 
+    @functools.cached_property
+    def _counts(self) -> np.ndarray:
+        return self.num_points
+
     def scan(self, index: int) -> np.ndarray:
         """The valid rows of scan ``index``, ``(num_points, C)`` float32."""
-        n = int(self.group["num_points"][index])
+        n = int(self._counts[index])
         return np.asarray(self.group["points"][index, :n])
 
 

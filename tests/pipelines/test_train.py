@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import filecmp
 import json
 import shutil
 
@@ -12,19 +13,17 @@ import yaml
 
 from hapose.errors import ConfigError, HaposeError, StoreError
 from hapose.geometry import make_se3, rotation_about_axis
-from hapose.pipelines.train import (
-    TrainConfig,
-    blind_guesses,
-    ema_decay_at,
-    load_checkpoint,
-    load_run_config,
-    lr_factor,
-    mean_motion,
-    run_train,
-)
+from hapose.model import read_checkpoint
+from hapose.pipelines.train import TrainConfig, load_run_config, run_train
+from hapose.pipelines.train.schedule import ema_decay_at, lr_factor
+from hapose.pipelines.train.validation import blind_guesses, mean_motion
 
-TINY_MODEL = dict(num_points=32, window=4, dgcnn_k=6, normal_lift=[8, 8], dgcnn_channels=[16], embed_dim=16,
-                  point_layers=1, point_ff=32, scan_layers=1, scan_ff=32, decoder_hidden=[16, 16])
+#: A tiny network without the cpu preset's extensions.
+TINY_MODEL = {"window": 4, "sampling": {"num_points": 32},
+              "encoder": {"k": 6, "normal_lift": [8, 8], "channels": [16], "embed_dim": 16},
+              "attention": {"point_layers": 1, "point_ff": 32, "scan_layers": 1, "scan_ff": 32},
+              "decoder": {"hidden": [16, 16]},
+              "extensions": {"cross_scan": None, "mean_pool": False, "decoder_steps": "absolute"}}
 
 
 def tiny(**train):
@@ -55,12 +54,52 @@ def test_mean_motion_and_blind_guesses():
 
 def test_presets():
     paper = load_run_config("paper")
-    assert paper.model.num_points == 1024 and paper.model.window == 10
-    assert (paper.model.point_heads, paper.model.point_layers, paper.model.scan_heads, paper.model.scan_layers) == (4, 4, 4, 4)
+    assert paper.model.sampling.num_points == 1024 and paper.model.window == 10
+    att = paper.model.attention
+    assert (att.point_heads, att.point_layers, att.scan_heads, att.scan_layers) == (4, 4, 4, 4)
+    assert paper.model.extensions == type(paper.model.extensions)()  # the paper's network: no extension
     cpu = load_run_config("cpu")
     assert cpu.train.batch_size == 4 and cpu.model.window == 10
-    with pytest.raises(ConfigError, match="has no model and train sections; training presets: cpu, paper"):
+    assert cpu.model.extensions.cross_scan.reference_points == 1024 and cpu.train.augment.speed == 0.5
+    # cpu-paper: the cpu preset's sizes, without what it adds to the paper
+    plain = load_run_config("cpu-paper")
+    assert plain.model.model_dump(exclude={"extensions"}) == cpu.model.model_dump(exclude={"extensions"})
+    assert plain.model.extensions == paper.model.extensions and plain.train.augment.speed == 0.0
+    assert plain.train.model_dump(exclude={"augment"}) == cpu.train.model_dump(exclude={"augment"})
+    with pytest.raises(ConfigError, match="has no model and train sections; training presets: cpu, cpu-paper, paper"):
         load_run_config("fast")
+
+
+def test_a_flat_model_key_names_its_new_place(tmp_path):
+    old = tmp_path / "old.yaml"
+    old.write_text("model:\n  num_points: 512\n")
+    with pytest.raises(ConfigError) as exc:
+        load_run_config("cpu", old)
+    assert str(exc.value) == f"{old}: model.num_points is now model.sampling.num_points (the model config has sections; see docs/training.md)"
+    old.write_text("model:\n  cross_points: 512\n")
+    with pytest.raises(ConfigError, match=r"model.cross_points is now model.extensions.cross_scan.reference_points"):
+        load_run_config("cpu", old)
+
+
+def test_weight_decay_groups_by_parameter_type():
+    from torch import nn
+
+    from hapose.model import HAPoseNet
+    from hapose.pipelines.train.optim import decay_groups
+
+    for preset in ("cpu", "paper"):
+        net = HAPoseNet(load_run_config(preset).model)
+        decay, no_decay = decay_groups(net)
+        assert len(decay) + len(no_decay) == len(list(net.parameters()))
+        ids = {id(p) for p in decay}
+        # the weight matrices and kernels of linear maps, convolutions and attention projections
+        for m in net.modules():
+            for name, p in m.named_parameters(recurse=False):
+                weighted = isinstance(m, (nn.Linear, nn.Conv1d, nn.MultiheadAttention)) and not name.endswith("bias")
+                assert (id(p) in ids) == weighted, (type(m).__name__, name)
+        assert id(net.scan_position.weight) not in ids and id(net.out_norm.weight) not in ids
+        # the same split as "every parameter of two or more dimensions but the embedding"
+        assert ids == {id(p) for n, p in net.named_parameters() if p.ndim >= 2 and not n.startswith("scan_position")}
 
 
 @pytest.mark.kitti
@@ -83,11 +122,11 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
     cut = tmp_path / "cut"
     (cut / "checkpoints").mkdir(parents=True)
     old = torch.load(full / "checkpoints" / "step_0000002.pt", weights_only=False)
-    del old["config"]["model"]["sample_range"]
+    del old["config"]["model"]["sampling"]["max_range"]
     torch.save(old, cut / "checkpoints" / "last.pt")
     run_train(sample_store, cut, cfg, resume=True, progress=False)
-    a = load_checkpoint(full / "checkpoints" / "last.pt")
-    b = load_checkpoint(cut / "checkpoints" / "last.pt")
+    a = read_checkpoint(full / "checkpoints" / "last.pt")
+    b = read_checkpoint(cut / "checkpoints" / "last.pt")
     assert a["step"] == b["step"] == 4
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
@@ -108,13 +147,13 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
 
 @pytest.mark.kitti
 def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_loads(sample_store, tmp_path):
-    from hapose.pipelines.predict import load_model
+    from hapose.model import load_model
 
     d = 0.9
     cfg = tiny(ema_decay=d, checkpoint_every=1)
     run = tmp_path / "ema"
     run_train(sample_store, run, cfg, progress=False)
-    steps = [load_checkpoint(run / "checkpoints" / f"step_{s:07d}.pt") for s in (1, 2, 3, 4)]
+    steps = [read_checkpoint(run / "checkpoints" / f"step_{s:07d}.pt") for s in (1, 2, 3, 4)]
     w = [c["model"] for c in steps]
     final = steps[-1]
     # The first update copies the weights; update n + 1 blends in 1 - d_n of the new ones, with
@@ -133,7 +172,7 @@ def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_load
     (cut / "checkpoints").mkdir(parents=True)
     shutil.copy(run / "checkpoints" / "step_0000002.pt", cut / "checkpoints" / "last.pt")
     run_train(sample_store, cut, cfg, resume=True, progress=False)
-    again = load_checkpoint(cut / "checkpoints" / "last.pt")
+    again = read_checkpoint(cut / "checkpoints" / "last.pt")
     for k in final["ema"]:
         assert torch.equal(final["ema"][k], again["ema"][k]), k
 
@@ -157,6 +196,26 @@ def test_bad_inputs(sample_store, tmp_path):
     assert str(exc.value) == "--device cuda asked but torch sees no CUDA device; use --device cpu"
 
 
+@pytest.mark.kitti
+def test_a_run_from_before_the_config_sections_resumes(sample_store, tmp_path):
+    """A run folder whose last.pt the trainer of commit aa1fc9e wrote (flat model config), on the
+    same store: resuming with its config, now in sections, is accepted; it had finished its 3
+    steps, so nothing is left to do and its weights stay as they were."""
+    from pathlib import Path
+
+    from hapose.pipelines.train import RunConfig
+
+    legacy = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints" / "cpu_like.pt"
+    run = tmp_path / "old"
+    (run / "checkpoints").mkdir(parents=True)
+    shutil.copy(legacy, run / "checkpoints" / "last.pt")
+    ckpt = read_checkpoint(legacy)
+    report = run_train(sample_store, run, RunConfig.model_validate(ckpt["config"]), resume=True, progress=False)
+    assert report.steps == 3
+    assert yaml.safe_load((run / "config.yaml").read_text())["model"]["extensions"]["cross_scan"]["reference_points"] == 256
+    assert filecmp.cmp(legacy, run / "checkpoints" / "last.pt", shallow=False)
+
+
 def test_empty_store(tmp_path):
     from hapose.preprocess import PreprocessConfig
     from hapose.store import StoreWriter
@@ -178,7 +237,7 @@ def test_overfits_one_real_window(sample_store, tmp_path):
         "val_every": 150, "checkpoint_every": 150, "val_sequences": ["07"], "train_sequences": ["07"], "val_windows": 1,
         "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0, "speed": 0.0}}})
     report = run_train(sample_store, tmp_path / "overfit", cfg, progress=False)
-    v = report.last_validation
+    v = report.last_validation.to_dict()
     assert v["windows"] == 1
     assert v["identity_ape_t"] > 0.5 and v["identity_ape_r"] > 0.05  # the window really moves
     assert v["ape_t"] < 0.05 and v["ape_r"] < 0.01, v
@@ -187,10 +246,10 @@ def test_overfits_one_real_window(sample_store, tmp_path):
 def test_validation_splits_turning_from_straight_windows():
     """An identity "model" over one straight and one turning window (0.02 rad a scan): the turn's
     rotation error is the RMSE of 0.02 k over k = 0..9, the straight window's is zero."""
-    from hapose.pipelines.train import evaluate_windows
+    from hapose.pipelines.train import validate_windows
 
     class Still(torch.nn.Module):
-        def forward(self, points):
+        def forward(self, points, reference=None):
             return torch.eye(4).expand(points.shape[0], points.shape[1], 4, 4).clone()
 
     z = np.array([0.0, 0.0, 1.0])
@@ -199,8 +258,8 @@ def test_validation_splits_turning_from_straight_windows():
     items = [{"points": np.zeros((10, 8, 6), np.float32), "poses": P.astype(np.float32), "sequence": "x", "start": 0,
               "stride": 1} for P in (straight, turn)]
     seen = []
-    res = evaluate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))},
-                           on_window=lambda p, g: seen.append((p, g)))
+    res = validate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))},
+                           on_window=lambda p, g: seen.append((p, g))).to_dict()
     assert len(seen) == 2 and all(np.array_equal(p, np.tile(np.eye(4), (10, 1, 1))) for p, _ in seen)
     np.testing.assert_allclose(seen[1][1], turn, atol=1e-6)
     rms_turn = 0.02 * np.sqrt(np.mean(np.arange(10) ** 2))
@@ -216,10 +275,10 @@ def test_validation_splits_turning_from_straight_windows():
 def test_validation_windows_skip_missing_scans():
     from types import SimpleNamespace
 
-    from hapose.pipelines.train import _val_specs
+    from hapose.pipelines.train.validation import validation_windows
 
     ok = np.ones(40, bool)
     ok[12] = False
     store = SimpleNamespace(sequence=lambda name: SimpleNamespace(array=lambda key: ok))
-    starts = [s.start for s in _val_specs(store, ["07"], 10, 4)]
+    starts = [s.start for s in validation_windows(store, ["07"], 10, 4)]
     assert starts == [0, 20, 30]  # evenly spread 0, 10, 20, 30; the window at 10 holds scan 12

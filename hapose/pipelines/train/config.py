@@ -1,0 +1,111 @@
+"""The training run's config: the ``model`` section (:class:`hapose.model.ModelConfig`) and the
+``train`` section (optimisation, data, augmentation, loss, bookkeeping)."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, ValidationError
+
+from hapose.config import StrictModel, load_yaml_mapping, resolve_preset, validation_error
+from hapose.errors import ConfigError
+from hapose.model.config import ModelConfig, flat_key_hint
+from hapose.model.loss import LossConfig
+
+
+class AugmentConfig(StrictModel):
+    """Frame skipping (a higher apparent speed; stride 0 a stopped car), windows played backwards,
+    one rotation about z per window, synthetic speed and synthetic turns
+    (:mod:`hapose.pipelines.train.augment`)."""
+
+    strides: tuple[Annotated[int, Field(ge=0)], ...] = Field((1, 2, 3), min_length=1)
+    rotate_z: bool = True
+    reverse: float = Field(0.0, ge=0, le=1, description="share of windows played backwards")
+    speed: float = Field(0.0, ge=0, le=5, description="max synthetic forward speed added (m per scan); 0 = off")
+    speed_fraction: float = Field(1.0, ge=0, le=1, description="share of windows given a synthetic speed")
+    yaw_rate: float = Field(0.0, ge=0, le=0.5, description="max synthetic turn rate (rad per scan); 0 = off")
+    yaw_fraction: float = Field(0.5, ge=0, le=1, description="share of windows given a synthetic turn")
+
+    @classmethod
+    def off(cls) -> AugmentConfig:
+        """No augmentation: consecutive scans as stored (validation, benchmarks)."""
+        return cls(strides=(1,), rotate_z=False)
+
+
+class TrainConfig(StrictModel):
+    """Optimisation, data and bookkeeping of a training run."""
+
+    steps: int = Field(100_000, ge=1)
+    batch_size: int = Field(8, ge=1)
+    lr: float = Field(3e-4, gt=0)
+    weight_decay: float = Field(1e-4, ge=0)
+    warmup_steps: int = Field(1_000, ge=0)
+    min_lr_ratio: float = Field(0.05, ge=0, le=1)
+    grad_clip: float = Field(1.0, gt=0)
+    ema_decay: float = Field(
+        0.0, ge=0, lt=1,
+        description="exponential moving average of the weights (with a warm-up, see ema_decay_at), used for "
+        "validation and prediction; 0 = off",
+    )
+    amp: bool = True
+    seed: int = 0
+    num_workers: int = Field(4, ge=0)
+    log_every: int = Field(20, ge=1)
+    val_every: int = Field(1_000, ge=1)
+    checkpoint_every: int = Field(1_000, ge=1)
+    val_sequences: tuple[str, ...] = ()
+    train_sequences: tuple[str, ...] | None = None
+    val_windows: int = Field(100, ge=1, description="windows per validation sequence")
+    augment: AugmentConfig = AugmentConfig()
+    loss: LossConfig = LossConfig()
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+
+
+class RunConfig(StrictModel):
+    """Everything a run is made of; ``RUN_DIR/config.yaml`` holds it resolved."""
+
+    model: ModelConfig = ModelConfig()
+    train: TrainConfig = TrainConfig()
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_run_config(preset: str = "cpu", config_file: str | Path | None = None, overrides: dict | None = None) -> RunConfig:
+    """The preset's ``model`` and ``train`` sections, then a YAML file's, then explicit overrides.
+
+    Raises:
+        ConfigError: a preset without those sections, an unknown key or a bad value (a key of the
+            flat model config of earlier versions is named with its new place).
+    """
+    path = resolve_preset(preset)
+    data = load_yaml_mapping(path)
+    if "model" not in data or "train" not in data:
+        raise ConfigError(f"{path} has no model and train sections; training presets: cpu, cpu-paper, paper")
+    merged = {"model": data["model"], "train": data["train"]}
+    sources = [str(path)]
+    if config_file is not None:
+        cpath = resolve_preset(config_file)
+        extra = load_yaml_mapping(cpath)
+        if "model" in extra or "train" in extra:
+            extra = {k: v for k, v in extra.items() if k in ("model", "train")}
+        hint = flat_key_hint(extra.get("model") or {})
+        if hint:
+            raise ConfigError(f"{cpath}: {hint} (the model config has sections; see docs/training.md)")
+        merged = _deep_merge(merged, extra)
+        sources.append(str(cpath))
+    if overrides:
+        merged = _deep_merge(merged, overrides)
+    try:
+        return RunConfig.model_validate(merged)
+    except ValidationError as exc:
+        raise validation_error(" + ".join(sources), exc) from None

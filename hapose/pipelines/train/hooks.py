@@ -1,0 +1,136 @@
+"""The hooks of a training run: moving average, metrics, progress, validation, checkpoints.
+
+Each does one thing after the steps it is due at; :func:`hapose.pipelines.train.run.run_train`
+puts them in order (moving average first, so validation and checkpoints see this step's).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from hapose.pipelines.train.trainer import Hook
+
+
+def due(step: int, every: int, last: int) -> bool:
+    """Whether an event every ``every`` steps is due after ``step`` (always at the last step)."""
+    return step % every == 0 or step == last
+
+
+class MetricsLog:
+    """``metrics.jsonl``: one JSON object a line, appended and flushed as it comes."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._file = None
+
+    def write(self, event: dict) -> None:
+        if self._file is None:
+            self._file = self.path.open("a")
+        self._file.write(json.dumps(event) + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+class EMAHook(Hook):
+    """Updates the weights' moving average (a ``torch.optim.swa_utils.AveragedModel``) after
+    every step."""
+
+    def __init__(self, average):
+        self.average = average
+
+    def after_step(self) -> None:
+        self.average.update_parameters(self.trainer.model)
+
+
+class MetricsHook(Hook):
+    """Every ``every`` steps, a ``train`` event: loss and its parts, gradient norm, learning rate,
+    windows per second since the last event and time since the start."""
+
+    def __init__(self, log: MetricsLog, every: int, last_step: int):
+        self.log, self.every, self.last_step = log, every, last_step
+
+    def before_train(self) -> None:
+        self.t_start = self.t_log = time.perf_counter()
+        self.windows = 0
+
+    def after_step(self) -> None:
+        t, r = self.trainer.step, self.trainer.last
+        self.windows += r.windows
+        if not due(t, self.every, self.last_step):
+            return
+        now = time.perf_counter()
+        self.rate = self.windows / max(now - self.t_log, 1e-9)
+        self.log.write({"event": "train", "step": t, "loss": r.loss, "loss_translation": r.translation,
+                        "loss_rotation": r.rotation, "grad_norm": r.grad_norm, "lr": r.lr,
+                        "windows_per_s": self.rate, "elapsed_s": now - self.t_start})
+        self.t_log, self.windows = now, 0
+
+    def after_train(self) -> None:
+        self.log.close()
+
+
+class ProgressHook(Hook):
+    """A progress bar of the steps, with the loss and the rate of the last metrics event."""
+
+    def __init__(self, total: int, metrics: MetricsHook, enabled: bool = True):
+        self.total, self.metrics, self.enabled = total, metrics, enabled
+
+    def before_train(self) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.total, initial=self.trainer.step, unit="step", desc="train", disable=not self.enabled)
+
+    def after_step(self) -> None:
+        if due(self.trainer.step, self.metrics.every, self.metrics.last_step):
+            self.bar.set_postfix(loss=f"{self.trainer.last.loss:.4f}", win_s=f"{self.metrics.rate:.1f}")
+        self.bar.update(1)
+
+    def after_train(self) -> None:
+        self.bar.close()
+
+
+class ValidationHook(Hook):
+    """Every ``every`` steps, the window APE on the validation windows
+    (:func:`~hapose.pipelines.train.validation.validate_windows`) of ``model()`` (the moving
+    average when the run keeps one), as a ``val`` event; ``last`` keeps the latest result."""
+
+    def __init__(self, dataset, guesses: dict, model, log: MetricsLog, *, every: int, last_step: int,
+                 batch_size: int, device: str):
+        self.dataset, self.guesses, self.model, self.log = dataset, guesses, model, log
+        self.every, self.last_step, self.batch_size, self.device = every, last_step, batch_size, device
+        self.last = None
+
+    def after_step(self) -> None:
+        from hapose.pipelines.train.validation import validate_windows
+
+        step = self.trainer.step
+        if not due(step, self.every, self.last_step):
+            return
+        self.last = validate_windows(self.model(), self.dataset, self.device, batch_size=self.batch_size,
+                                     guesses=self.guesses)
+        self.log.write({"event": "val", "step": step, **self.last.to_dict()})
+        self.trainer.model.train()
+
+
+class CheckpointHook(Hook):
+    """Every ``every`` steps, ``step_XXXXXXX.pt`` and ``last.pt`` (written atomically) from
+    ``state()``: the trainer's state plus the run's own record."""
+
+    def __init__(self, directory: Path, state, *, every: int, last_step: int):
+        self.directory, self.state, self.every, self.last_step = directory, state, every, last_step
+
+    def after_step(self) -> None:
+        from hapose.model.checkpoint import write_checkpoint
+
+        step = self.trainer.step
+        if not due(step, self.every, self.last_step):
+            return
+        state = self.state()
+        write_checkpoint(self.directory / f"step_{step:07d}.pt", state)
+        write_checkpoint(self.directory / "last.pt", state)

@@ -1,0 +1,39 @@
+"""The optimiser: AdamW with weight decay on the weight matrices and kernels only."""
+
+from __future__ import annotations
+
+from hapose.pipelines.train.config import TrainConfig
+
+
+def decay_groups(model) -> tuple[list, list]:
+    """The parameters ``(decayed, not_decayed)``, in ``model.parameters()`` order.
+
+    Decayed: the weights of linear maps, convolutions and attention projections. Not decayed:
+    biases, normalisation scales and shifts, embeddings (the scans' position vectors).
+    """
+    from torch import nn
+
+    weighted = (nn.Linear, nn.Conv1d, nn.Conv2d, nn.MultiheadAttention)
+    decayed_ids = set()
+    for module in model.modules():
+        if isinstance(module, weighted):
+            for name, p in module.named_parameters(recurse=False):
+                if not name.endswith("bias"):
+                    decayed_ids.add(id(p))
+    decay, no_decay = [], []
+    for p in model.parameters():
+        (decay if id(p) in decayed_ids else no_decay).append(p)
+    return decay, no_decay
+
+
+def build_optimizer(model, cfg: TrainConfig):
+    """AdamW over :func:`decay_groups` and its scheduler (:func:`~hapose.pipelines.train.schedule.lr_factor`)."""
+    import torch
+
+    from hapose.pipelines.train.schedule import lr_factor
+
+    decay, no_decay = decay_groups(model)
+    opt = torch.optim.AdamW(
+        [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr
+    )
+    return opt, torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg))

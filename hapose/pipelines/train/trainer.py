@@ -1,0 +1,144 @@
+"""The training loop: one optimisation step at a time, and hooks for everything else.
+
+:class:`Trainer` owns the step (forward, pair loss, backward, clipping, optimiser and scheduler,
+mixed precision on CUDA). What a run does around the steps (moving average, metrics, progress,
+validation, checkpoints) is a :class:`Hook`, called in order after every step; a hook reads the
+trainer's state and never changes how a step is computed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hapose.errors import HaposeError
+from hapose.model.loss import LossConfig
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one step measured.
+
+    Attributes:
+        loss: the total loss; translation (m^2) and rotation (rad): its parts.
+        grad_norm: the gradients' norm before clipping.
+        lr: the learning rate after the step (the next step's).
+        windows: windows in the batch.
+    """
+
+    loss: float
+    translation: float
+    rotation: float
+    grad_norm: float
+    lr: float
+    windows: int
+
+
+class Hook:
+    """Something a run does around its steps; :meth:`Trainer.train` sets ``self.trainer``."""
+
+    trainer: Trainer
+
+    def before_train(self) -> None:
+        """Once, before the first step (of this process: after a resume, at the resumed step)."""
+
+    def after_step(self) -> None:
+        """After each step; ``self.trainer.step`` is the number of steps done, ``.last`` its result."""
+
+    def after_train(self) -> None:
+        """Once at the end, also when a step or a hook raised."""
+
+
+class Trainer:
+    """Steps of the pose network over batches of windows.
+
+    Args:
+        model: the network (in training mode while it steps).
+        optimizer, scheduler: torch's; the scheduler steps once per step.
+        loader: batches of :func:`hapose.pipelines.train.data.collate`, as many as steps remain.
+        loss: the pair loss's config.
+        device: ``cpu`` or ``cuda``.
+        amp: mixed precision (CUDA only; bfloat16 where supported, else float16 with a scaler).
+        grad_clip: the gradients' norm is clipped to this.
+        step: steps already done (a resumed run).
+        hooks: called in this order after every step.
+    """
+
+    def __init__(self, model, optimizer, scheduler, loader, *, loss: LossConfig, device: str, amp: bool,
+                 grad_clip: float, step: int = 0, hooks: list[Hook] = ()):
+        import torch
+
+        self.model, self.optimizer, self.scheduler, self.loader = model, optimizer, scheduler, loader
+        self.loss_cfg, self.device, self.grad_clip = loss, device, grad_clip
+        self.step = step
+        self.last: StepResult | None = None
+        self.hooks = list(hooks)
+        self.use_amp = amp and device == "cuda"
+        self.amp_dtype = torch.bfloat16 if self.use_amp and torch.cuda.is_bf16_supported() else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
+
+    def train(self) -> None:
+        """Run the remaining steps with the hooks around them."""
+        for hook in self.hooks:
+            hook.trainer = self
+            hook.before_train()
+        try:
+            self.model.train()
+            for batch in self.loader:
+                self.last = self.run_step(batch)
+                self.step += 1
+                for hook in self.hooks:
+                    hook.after_step()
+        finally:
+            for hook in self.hooks:
+                hook.after_train()
+
+    def run_step(self, batch: dict) -> StepResult:
+        """One optimisation step on a batch.
+
+        Raises:
+            HaposeError: the loss is not finite (the run diverged).
+        """
+        import torch
+
+        from hapose.model.loss import pose_loss
+
+        points = batch["points"].to(self.device, non_blocking=True)
+        reference = batch["reference"].to(self.device, non_blocking=True) if "reference" in batch else None
+        gt = batch["poses"].to(self.device, non_blocking=True)
+        with torch.autocast(device_type=self.device, dtype=self.amp_dtype, enabled=self.use_amp):
+            pred = self.model(points, reference)
+        loss, parts = pose_loss(pred, gt, self.loss_cfg)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(self.optimizer)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.grad_clip)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        self.scheduler.step()
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise HaposeError(
+                f"training diverged at step {self.step + 1} (loss {value}); lower train.lr or raise warmup_steps"
+            )
+        return StepResult(value, parts["translation"], parts["rotation"], float(grad_norm),
+                          self.scheduler.get_last_lr()[0], int(points.shape[0]))
+
+    def state_dict(self) -> dict:
+        """The trainer's part of a checkpoint: step, weights, optimiser, scheduler, scaler, RNG."""
+        import torch
+
+        return {"step": self.step, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "scheduler": self.scheduler.state_dict(), "scaler": self.scaler.state_dict(),
+                "rng": {"torch": torch.get_rng_state()}}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict`'s record exactly."""
+        import torch
+
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.scaler.load_state_dict(state["scaler"])
+        torch.set_rng_state(state["rng"]["torch"])
+        self.step = int(state["step"])
