@@ -24,16 +24,16 @@ def predict(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
+    from hapose.datasets.kitti import parse_sequences
     from hapose.errors import ConfigError
-    from hapose.pipelines.predict import run_predict
+    from hapose.pipelines.predict import PredictConfig, run_predict
 
     setup_logging()
     if device not in ("auto", "cpu", "cuda"):
         raise ConfigError(f"--device {device!r}: expected cpu, cuda or auto")
-    report = run_predict(
-        store, checkpoint, out_dir, sequences=sequences, window=window, stride=stride,
-        batch_size=batch_size, device=device, stitch=stitch, progress=not quiet,
-    )
+    config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch)
+    names = parse_sequences(sequences) if sequences is not None else None
+    report = run_predict(store, checkpoint, out_dir, sequences=names, config=config, progress=not quiet)
     for name, info in report.sequences.items():
         typer.echo(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "

@@ -14,7 +14,7 @@ from hapose.cli.common import handle_errors, setup_logging
 def train(
     store: str = typer.Argument(..., help="Store written by 'hapose preprocess'."),
     run_dir: Path = typer.Argument(..., help="Run folder: config.yaml, metrics.jsonl, checkpoints/."),
-    preset: str = typer.Option("cpu", "--preset", "-p", help="Training preset: cpu or paper."),
+    preset: str = typer.Option("cpu", "--preset", "-p", help="Training preset: cpu, cpu-paper or paper."),
     config: Optional[str] = typer.Option(None, "--config", "-c", help="YAML with model:/train: keys over the preset."),
     steps: Optional[int] = typer.Option(None, "--steps", min=1, help="Training steps (overrides the preset)."),
     val_sequences: Optional[str] = typer.Option(None, "--val-sequences", help="Held-out sequences, e.g. 07 or 07,09."),
@@ -44,15 +44,17 @@ def train(
         f"final loss {report.final_loss:.4f}; checkpoint {run_dir / 'checkpoints' / 'last.pt'}"
     )
     v = report.last_validation
-    if v:
+    if v is not None:
+        g = v.all.guesses
         typer.echo(
-            f"validation window APE: {v['ape_t']:.3f} m, {v['ape_r']:.4f} rad over {v['windows']} windows "
-            f"(identity {v['identity_ape_t']:.3f} m / {v['identity_ape_r']:.4f} rad, "
-            f"mean motion {v['mean_motion_ape_t']:.3f} m / {v['mean_motion_ape_r']:.4f} rad)"
+            f"validation window APE: {v.all.model.ape_t:.3f} m, {v.all.model.ape_r:.4f} rad over {v.all.windows} windows "
+            f"(identity {g['identity'].ape_t:.3f} m / {g['identity'].ape_r:.4f} rad, "
+            f"mean motion {g['mean_motion'].ape_t:.3f} m / {g['mean_motion'].ape_r:.4f} rad)"
         )
-        turns = v.get("turning") or {}
-        if turns.get("windows"):
+        turns = v.turning
+        if turns.windows:
             typer.echo(
-                f"  over the turning windows ({turns['windows']} of {v['windows']}): {turns['ape_t']:.3f} m, {turns['ape_r']:.4f} rad "
-                f"(identity {turns['identity_ape_t']:.3f} m / {turns['identity_ape_r']:.4f} rad)"
+                f"  over the turning windows ({turns.windows} of {v.all.windows}): {turns.model.ape_t:.3f} m, "
+                f"{turns.model.ape_r:.4f} rad (identity {turns.guesses['identity'].ape_t:.3f} m / "
+                f"{turns.guesses['identity'].ape_r:.4f} rad)"
             )

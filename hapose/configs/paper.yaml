@@ -31,26 +31,32 @@ preprocess:
 # layers in both attention stages. The paper does not list its DGCNN widths; these are DGCNN's own
 # (Wang et al. 2019: EdgeConv 64-64-128-256, k=20). Meant for a GPU.
 model:
-  num_points: 1024
   window: 10
-  use_reflectance: false
-  xyz_scale: 20.0
-  normal_lift: [32, 64]
-  dgcnn_k: 20
-  dgcnn_channels: [64, 64, 128, 256]
-  embed_dim: 256
-  point_heads: 4
-  point_layers: 4
-  point_ff: 512
-  top_s: 1
-  scan_heads: 4
-  scan_layers: 4
-  scan_ff: 512
-  scan_attention: masked
-  decoder_hidden: [256, 128]
-  rotation: 6d
-  translation_scale: 1.0
-  dropout: 0.0
+  sampling:
+    num_points: 1024
+    method: random
+  encoder:
+    use_reflectance: false
+    xyz_scale: 20.0
+    normal_lift: [32, 64]
+    k: 20
+    channels: [64, 64, 128, 256]
+    embed_dim: 256
+  attention:
+    point_heads: 4
+    point_layers: 4
+    point_ff: 512
+    top_s: 1
+    scan_heads: 4
+    scan_layers: 4
+    scan_ff: 512
+    scan_attention: masked
+    dropout: 0.0
+  decoder:
+    hidden: [256, 128]
+    rotation: 6d
+    translation_scale: 1.0
+  # no extensions: the paper's network
 train:
   steps: 100000
   batch_size: 8
@@ -69,9 +75,8 @@ train:
   augment:
     strides: [1, 2, 3]
     rotate_z: true
-  # The paper's weights. On the cpu preset the network learned no yaw at all with beta 10 and
-  # mostly straight drives; it did with beta 30-100 and synthetic turns on every window (yaw_rate,
-  # yaw_fraction 1.0; docs/training.md). Not measured at this size (no GPU so far).
+  # The paper's weights (the cpu preset weighs rotation more, and turns its windows: see its
+  # comments and docs/training.md).
   loss:
     alpha: 1.0
     beta: 1.0

@@ -11,7 +11,6 @@ records the method, its resolved parameters, the sources and the timings, with
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -19,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-import hapose
 from hapose.errors import ConfigError, HaposeError
 
 logger = logging.getLogger(__name__)
@@ -114,12 +112,7 @@ def run_baseline(
     )
     from hapose.datasets.kitti import open_kitti
     from hapose.pipelines.preprocess import dask_client, default_workers
-    from hapose.trajectories import (
-        interpolate_missing,
-        velo_to_kitti_camera,
-        write_kitti_poses,
-        write_text_atomic,
-    )
+    from hapose.trajectories import TrajectoryRun
 
     check_baseline_name(method)
     check_options(voxel_size, window, workers)
@@ -140,9 +133,8 @@ def run_baseline(
                 "a trajectory needs at least 2"
             )
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    report = BaselineReport(method=method, out_dir=out, workers=n_workers)
+    run = TrajectoryRun(out_dir, method)
+    report = BaselineReport(method=method, out_dir=run.out_dir, workers=n_workers)
     t_all = time.perf_counter()
     with contextlib.ExitStack() as stack:
         dclient = None
@@ -155,11 +147,7 @@ def run_baseline(
             valid[list(seq.bad_scans)] = False
             source = seq if valid.all() else SubsetScans(seq, tuple(int(i) for i in np.flatnonzero(valid)))
             result = baseline.estimate(source, progress=progress, desc=f"{method} {seq.name}")
-            T_velo = np.full((len(seq), 4, 4), np.nan)
-            T_velo[valid] = result.poses_velo
-            T_velo = interpolate_missing(T_velo, valid, seq.timestamps)
-            write_kitti_poses(out / f"{seq.name}.txt", velo_to_kitti_camera(T_velo, seq.T_cam0_velo))
-            report.sequences[seq.name] = {
+            run.write_sequence(seq.name, result.poses_velo, valid, seq.timestamps, seq.T_cam0_velo, {
                 "num_scans": len(seq),
                 "windows": result.windows,
                 "missing_frames": [int(seq.frame_ids[i]) for i in sorted(seq.bad_scans)],
@@ -169,26 +157,17 @@ def run_baseline(
                 "scans_per_second": len(seq) / result.seconds if result.seconds else 0.0,
                 "source_fingerprint": seq.fingerprint,
                 **result.details,
-            }
-            report.scans += len(seq)
+            })
             logger.info("sequence %s: %d scans in %.1f s", seq.name, len(seq), result.seconds)
         version = baseline.version()
     report.seconds = time.perf_counter() - t_all
-    write_text_atomic(
-        out / "run.json",
-        json.dumps({
-            "hapose_version": hapose.__version__,
-            "method": method,
-            "method_version": version,
-            "kitti_root": str(kitti_root),
-            "parameters": {**config.model_dump(mode="json"), "workers": report.workers},
-            "sequences": report.sequences,
-            "seconds": report.seconds,
-            "scans_per_second": report.scans_per_second,
-            "timing": "seconds_per_window: wall time of the estimate (scans read, prepared and registered) "
-                      "over the windows of W scans sharing one scan that tile the sequence; "
-                      "worker_seconds_per_window: the same on one core (summed work items)",
-            "frame": "KITTI camera 0: T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)",
-        }, indent=2),
+    report.sequences, report.scans = run.sequences, run.scans
+    run.finish(
+        parameters={**config.model_dump(mode="json"), "workers": report.workers},
+        sources={"method_version": version, "kitti_root": str(kitti_root)},
+        seconds=report.seconds,
+        notes={"timing": "seconds_per_window: wall time of the estimate (scans read, prepared and registered) "
+                         "over the windows of W scans sharing one scan that tile the sequence; "
+                         "worker_seconds_per_window: the same on one core (summed work items)"},
     )
     return report

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hapose.geometry import change_frame, make_se3
+from hapose.geometry import change_frame, inverse, make_se3, relative_to_first
 
 
 def window_starts(num_scans: int, window: int, stride: int) -> list[int]:
@@ -35,7 +35,7 @@ def stitch_chain(num_scans: int, starts: list[int], window_poses: list[np.ndarra
         window_poses: per window ``(w, 4, 4)`` poses ``T_first_k`` of its scans.
 
     Returns:
-        ``(F, 4, 4)`` poses in the first scan's frame.
+        ``(F, 4, 4)`` ``T_velo0_veloi``, poses in the first scan's frame.
     """
     T = np.full((num_scans, 4, 4), np.nan)
     T[0] = np.eye(4)
@@ -44,6 +44,84 @@ def stitch_chain(num_scans: int, starts: list[int], window_poses: list[np.ndarra
             raise ValueError(f"window at {s} starts on a scan no earlier window reached")
         T[s + 1 : s + len(P)] = T[s] @ P[1:]
     return T
+
+
+def stitch_graph(num_scans: int, starts: list[int], window_poses: list[np.ndarray], *, iterations: int = 100) -> np.ndarray:
+    """Fuse all windows' pair estimates in one pose graph (Open3D, Levenberg-Marquardt).
+
+    Every window contributes an edge for each pair (i, j) of its scans with the estimated
+    ``T_i_j``; the chained trajectory is the initial guess; scan 0 is fixed.
+
+    Args:
+        num_scans, starts, window_poses: as for :func:`stitch_chain`.
+        iterations: Levenberg-Marquardt iterations at most.
+
+    Returns:
+        ``(F, 4, 4)`` ``T_velo0_veloi``.
+    """
+    import open3d as o3d
+
+    init = stitch_chain(num_scans, starts, window_poses)
+    graph = o3d.pipelines.registration.PoseGraph()
+    for k in range(num_scans):
+        graph.nodes.append(o3d.pipelines.registration.PoseGraphNode(init[k]))
+    info = np.eye(6)
+    for s, P in zip(starts, window_poses):
+        for a in range(len(P)):
+            for b in range(a + 1, len(P)):
+                # Open3D's edge maps the source node (s + b) into the target node (s + a).
+                T_a_b = inverse(P[a]) @ P[b]
+                graph.edges.append(
+                    o3d.pipelines.registration.PoseGraphEdge(s + b, s + a, T_a_b, info, uncertain=False)
+                )
+    option = o3d.pipelines.registration.GlobalOptimizationOption(
+        max_correspondence_distance=1.0, edge_prune_threshold=1.0, reference_node=0
+    )
+    criteria = o3d.pipelines.registration.GlobalOptimizationConvergenceCriteria()
+    criteria.max_iteration = iterations
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        o3d.pipelines.registration.global_optimization(
+            graph, o3d.pipelines.registration.GlobalOptimizationLevenbergMarquardt(), criteria, option
+        )
+    return relative_to_first(np.stack([np.asarray(n.pose) for n in graph.nodes]))
+
+
+STITCHERS = {"chain": stitch_chain, "graph": stitch_graph}
+
+
+def drive_trajectory(T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndarray, T_cam0_velo: np.ndarray
+                     ) -> np.ndarray:
+    """The KITTI-format trajectory of a whole sequence from the poses of its valid scans.
+
+    Args:
+        T_valid: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
+        valid: ``(F,)`` which scans took part (False: missing, interpolated in time).
+        timestamps: ``(F,)`` seconds.
+        T_cam0_velo: the extrinsic.
+
+    Returns:
+        ``(F, 4, 4)`` ``T_cam0_0_cam0_i`` (:func:`velo_to_kitti_camera`), the first exactly the
+        identity.
+    """
+    T_velo = np.full((len(valid), 4, 4), np.nan)
+    T_velo[valid] = T_valid
+    return velo_to_kitti_camera(interpolate_missing(T_velo, valid, timestamps), T_cam0_velo)
+
+
+def assemble_trajectory(window_poses: list[np.ndarray], starts: list[int], valid: np.ndarray, timestamps: np.ndarray,
+                        T_cam0_velo: np.ndarray, stitch: str = "chain") -> np.ndarray:
+    """Window outputs -> the KITTI-format trajectory of a whole sequence.
+
+    Args:
+        window_poses: per window ``(w, 4, 4)`` LiDAR poses ``T_first_k`` of its scans.
+        starts: window starts, as indices into the valid scans.
+        valid, timestamps, T_cam0_velo: as for :func:`drive_trajectory`.
+        stitch: ``chain`` or ``graph`` (:data:`STITCHERS`).
+
+    Returns:
+        ``(F, 4, 4)`` ``T_cam0_0_cam0_i``, the first exactly the identity.
+    """
+    return drive_trajectory(STITCHERS[stitch](int(valid.sum()), starts, window_poses), valid, timestamps, T_cam0_velo)
 
 
 def interpolate_missing(T: np.ndarray, valid: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -75,7 +153,7 @@ def velo_to_kitti_camera(T_velo: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndar
         ``(F, 4, 4)`` ``T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)``, the
         first exactly the identity.
     """
-    T_velo = np.linalg.inv(T_velo[0]) @ T_velo
+    T_velo = relative_to_first(T_velo)
     # change_frame(T, X) = inv(X) @ T @ X; with X = inv(T_cam0_velo) that is Tr @ T @ inv(Tr).
     T_cam = change_frame(T_velo, np.linalg.inv(T_cam0_velo))
     T_cam[0] = np.eye(4)
@@ -85,5 +163,4 @@ def velo_to_kitti_camera(T_velo: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndar
 def kitti_camera_to_velo(T_cam: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndarray:
     """The inverse of :func:`velo_to_kitti_camera`: ``(F, 4, 4)`` KITTI-format poses ->
     LiDAR poses ``inv(T_cam0_velo) @ T_cam0_0_cam0_i @ T_cam0_velo`` relative to the first scan."""
-    T_velo = change_frame(T_cam, T_cam0_velo)
-    return np.linalg.inv(T_velo[0]) @ T_velo
+    return relative_to_first(change_frame(T_cam, T_cam0_velo))

@@ -11,17 +11,21 @@ runner = CliRunner()
 pytestmark = pytest.mark.kitti
 
 TINY = """model:
-  num_points: 32
   window: 4
-  dgcnn_k: 6
-  normal_lift: [8, 8]
-  dgcnn_channels: [16]
-  embed_dim: 16
-  point_layers: 1
-  point_ff: 32
-  scan_layers: 1
-  scan_ff: 32
-  decoder_hidden: [16, 16]
+  sampling:
+    num_points: 32
+  encoder:
+    k: 6
+    normal_lift: [8, 8]
+    channels: [16]
+    embed_dim: 16
+  attention:
+    point_layers: 1
+    point_ff: 32
+    scan_layers: 1
+    scan_ff: 32
+  decoder:
+    hidden: [16, 16]
 train:
   batch_size: 2
   num_workers: 0
@@ -78,10 +82,11 @@ def test_train_bad_input(sample_store, tiny_yaml, tmp_path):
     assert r.exit_code == 2
     assert r.stderr == f"error: {tmp_path / 'nostore'} does not exist; create a store with 'hapose preprocess'\n"
     bad = tmp_path / "bad.yaml"
-    bad.write_text("model:\n  embed_dim: 30\n")
+    bad.write_text("model:\n  encoder:\n    embed_dim: 30\n")
     r = invoke("train", sample_store, tmp_path / "r", "--config", bad, "--quiet")
     assert r.exit_code == 2
-    assert r.stderr.startswith("error: ") and "model: Value error, embed_dim 30 is not divisible by point_heads 4" in r.stderr
+    assert r.stderr.startswith("error: ") and (
+        "model: Value error, encoder.embed_dim 30 is not divisible by attention.point_heads 4" in r.stderr)
     r = invoke("train", sample_store, tmp_path / "r", "--device", "tpu", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --device 'tpu': expected cpu or cuda\n"

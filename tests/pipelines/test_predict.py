@@ -10,8 +10,15 @@ import pytest
 from hapose.datasets import open_kitti
 from hapose.errors import ConfigError, HaposeError
 from hapose.geometry import make_se3, rotation_about_axis
-from hapose.pipelines.predict import assemble_trajectory, run_predict, stitch_graph
-from hapose.trajectories import interpolate_missing, read_kitti_poses, stitch_chain, window_starts
+from hapose.pipelines.predict import PredictConfig, run_predict
+from hapose.trajectories import (
+    assemble_trajectory,
+    interpolate_missing,
+    read_kitti_poses,
+    stitch_chain,
+    stitch_graph,
+    window_starts,
+)
 
 
 def drive(n, seed=0):
@@ -93,8 +100,10 @@ def test_gt_windows_give_back_kittis_own_camera_poses(kitti_sample):
 def tiny_checkpoint(sample_store, tmp_path_factory):
     from hapose.pipelines.train import load_run_config, run_train
 
-    model = dict(num_points=32, window=4, dgcnn_k=6, normal_lift=[8, 8], dgcnn_channels=[16], embed_dim=16,
-                 point_layers=1, point_ff=32, scan_layers=1, scan_ff=32, decoder_hidden=[16, 16])
+    model = {"window": 4, "sampling": {"num_points": 32},
+             "encoder": {"k": 6, "normal_lift": [8, 8], "channels": [16], "embed_dim": 16},
+             "attention": {"point_layers": 1, "point_ff": 32, "scan_layers": 1, "scan_ff": 32},
+             "decoder": {"hidden": [16, 16]}}
     cfg = load_run_config("cpu", overrides={"model": model, "train": {"steps": 2, "batch_size": 2, "num_workers": 0}})
     run = tmp_path_factory.mktemp("run")
     run_train(sample_store, run, cfg, progress=False)
@@ -104,33 +113,48 @@ def tiny_checkpoint(sample_store, tmp_path_factory):
 @pytest.mark.kitti
 def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, tmp_path):
     out = tmp_path / "pred"
-    report = run_predict(sample_store, tiny_checkpoint, out, sequences="00,07", batch_size=3, num_workers=0, progress=False)
+    report = run_predict(sample_store, tiny_checkpoint, out, sequences=["00", "07"], config=PredictConfig(batch_size=3),
+                         num_workers=0, progress=False)
     assert sorted(p.name for p in out.iterdir()) == ["00.txt", "07.txt", "run.json"]
     T = read_kitti_poses(out / "00.txt")
     assert T.shape == (11, 4, 4) and np.array_equal(T[0], np.eye(4))
     run = json.loads((out / "run.json").read_text())
     assert run["checkpoint_sha256"].startswith("sha256:") and run["checkpoint_step"] == 2
-    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "num_points": 32, "sampled_points": 1024, "sample_range": None, "sampling": "random", "sampling_pool": 4, "sampling_voxel": 3.0, "lead": 32, "seed": 0}
+    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "seed": 0,
+                                 "sampling": {"num_points": 32, "method": "random", "pool": 4, "voxel": 3.0,
+                                              "max_range": None, "reference_points": 1024}}
+    assert run["method"] == "hapose" and run["frame"].startswith("KITTI camera 0: ")
     assert run["sequences"]["00"]["windows"] == 4  # starts 0, 3, 6, 7
     assert run["store_fingerprint"] == run["trained_on_store"]
     assert report.scans == 21
     # Same inputs, same bytes.
-    run_predict(sample_store, tiny_checkpoint, tmp_path / "again", sequences="00,07", batch_size=3, num_workers=0, progress=False)
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "again", sequences=["00", "07"], config=PredictConfig(batch_size=3),
+                num_workers=0, progress=False)
     assert (tmp_path / "again" / "00.txt").read_bytes() == (out / "00.txt").read_bytes()
     # Other batches, the same poses: the sampled points depend on the window, not on its batch (the
     # bytes may differ in the last digits, as CPU kernels sum batches of other shapes in another order).
-    run_predict(sample_store, tiny_checkpoint, tmp_path / "b2", sequences="00", batch_size=2, num_workers=0, progress=False)
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "b2", sequences=["00"], config=PredictConfig(batch_size=2),
+                num_workers=0, progress=False)
     np.testing.assert_allclose(read_kitti_poses(tmp_path / "b2" / "00.txt"), T, atol=1e-6)
 
 
 @pytest.mark.kitti
 def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
     with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", window=5, progress=False)
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(window=5), progress=False)
     assert str(exc.value) == "--window 5: the checkpoint was trained on windows of 4; use 2 to 4"
     with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", stride=4, progress=False)
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stride=4), progress=False)
     assert str(exc.value) == "--stride 4: consecutive windows must share a scan; use 1 to 3 for windows of 4"
+    with pytest.raises(ConfigError) as exc:
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(window=0), progress=False)
+    assert str(exc.value) == "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"
+    with pytest.raises(ConfigError) as exc:
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stride=0), progress=False)
+    assert str(exc.value) == "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"
+    with pytest.raises(ConfigError) as exc:
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stitch="tree"), progress=False)
+    assert str(exc.value) == "--stitch 'tree': expected chain or graph"
     with pytest.raises(HaposeError) as exc:
         run_predict(sample_store, tmp_path / "none.pt", tmp_path / "p", progress=False)
     assert str(exc.value) == f"{tmp_path / 'none.pt'} does not exist; expected a checkpoint written by 'hapose train'"
@@ -139,17 +163,19 @@ def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
         run_predict(sample_store, tmp_path / "junk.pt", tmp_path / "p", progress=False)
     assert str(exc.value) == f"{tmp_path / 'junk.pt'} is not a readable torch checkpoint (UnpicklingError)"
     with pytest.raises(HaposeError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", sequences="09", progress=False)
+        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", sequences=["09"], progress=False)
     assert str(exc.value) == f"{sample_store} has no sequence 09; it holds: 00, 03, 05, 07"
 
 
 @pytest.mark.kitti
 def test_prediction_samples_within_the_models_range(sample_store):
+    from hapose.model import ModelConfig, ScanSampler
     from hapose.pipelines.predict import read_sampled_scans
 
     idx = np.arange(3)
-    whole = read_sampled_scans(str(sample_store), "07", idx, 64, 6, num_workers=0)
-    near = read_sampled_scans(str(sample_store), "07", idx, 64, 6, num_workers=0, sample_range=15.0)
+    sampler = lambda **s: ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 64, **s}}))  # noqa: E731
+    whole = read_sampled_scans(str(sample_store), "07", idx, sampler(), num_workers=0).points
+    near = read_sampled_scans(str(sample_store), "07", idx, sampler(max_range=15.0), num_workers=0).points
     assert near.shape == whole.shape == (3, 64, 6)
     r_whole, r_near = np.linalg.norm(whole[..., :3], axis=-1), np.linalg.norm(near[..., :3], axis=-1)
     assert r_near.max() < 15.0 < r_whole.max()
