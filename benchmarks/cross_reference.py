@@ -7,7 +7,7 @@ For random consecutive scan pairs (k - 1, k) of each sequence (default 08, 28) i
 (R = 256, 1,024, 4,096 and all of them), and solves one linearised point-to-plane step for the
 translation alone, ``t = (sum n n^T)^-1 sum n (n . (q - p))`` over the pairs closer than 2 m along
 the normal. It prints the median error of that ``t`` against the GT step and the median GT step
-(the error of answering zero): what the ``cpu`` preset's cross-scan edges (``cross_points``) can
+(the error of answering zero): what the ``cpu`` preset's cross-scan edges (``extensions.cross_scan.reference_points``) can
 read from the previous scan, before any learning.
 """
 

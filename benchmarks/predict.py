@@ -39,19 +39,13 @@ def main() -> None:
     from hapose.datasets.simulate import simulate_drive
     from hapose.eval.evaluation import evaluate_sequence
     from hapose.pipelines.evaluate import run_evaluate
-    from hapose.pipelines.predict import (
-        assemble_trajectory,
-        load_model,
-        predict_windows,
-        read_sampled_scans,
-        run_predict,
-    )
+    from hapose.model import ScanSampler, load_model, read_checkpoint
+    from hapose.model.checkpoint import model_config
+    from hapose.pipelines.predict import predict_windows, read_sampled_scans, run_predict
     from hapose.pipelines.preprocess import run_preprocess
-    from hapose.pipelines.train import load_checkpoint
-    from hapose.pipelines.windows import sampling_kwargs
     from hapose.preprocess import load_preprocess_config
     from hapose.store import PoseStore
-    from hapose.trajectories import read_kitti_poses
+    from hapose.trajectories import assemble_trajectory, read_kitti_poses
 
     work = args.work or Path(tempfile.mkdtemp(prefix="hapose-bench-predict-"))
     root, store = work / "kitti", work / "store.zarr"
@@ -75,13 +69,11 @@ def main() -> None:
     t_pred = statistics.median(pred_times)
     n = rep_out.scans
 
-    ckpt = load_checkpoint(args.checkpoint)
+    ckpt = read_checkpoint(args.checkpoint)
     model = load_model(ckpt)
-    mcfg = model.cfg
     s = PoseStore(store).sequence(seq)
     valid = s.array("scan_ok").astype(bool)
-    pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), mcfg.sampled_points, mcfg.in_channels,
-                             **sampling_kwargs(mcfg))
+    pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), ScanSampler(model_config(ckpt)))
     gt = read_kitti_poses(root / "poses" / f"{seq}.txt")
     path_length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
     rows = []

@@ -2,16 +2,15 @@
 
 Each preset runs in its own process (so peak memory is its own) for a few steps on a store of the
 real KITTI sample (preprocessed with the ``fast`` preset unless ``--store`` is given). Windows/s is
-the median over the steps after two warm-up steps (M: points a scan encodes; rows: points
-sampled a scan, more with a denser cross-scan reference); peak memory is the process's maximum RSS on CPU
-and ``torch.cuda.max_memory_allocated`` on CUDA.
+the median over the steps after two warm-up steps (M: points a scan encodes; R: the points of its
+denser cross-scan reference, 0 for none); peak memory is the process's maximum RSS on CPU and
+``torch.cuda.max_memory_allocated`` on CUDA.
 
-Usage: ``python benchmarks/train.py [--presets cpu paper] [--steps 8] [--device cpu|cuda] [--store S]``
+Usage: ``python benchmarks/train.py [--presets cpu cpu-paper paper] [--steps 8] [--device cpu|cuda] [--store S]``
 
-A preset may be given as ``PRESET:FILE.yaml``, the preset with that file's ``model`` and ``train``
-options over it, to measure a variant beside it in one run: ``--presets cpu
-cpu:benchmarks/configs/cpu_without_extensions.yaml`` gives the cost of the ``cpu`` preset's
-cross-scan edges, mean pooling and incremental decoder.
+``--presets cpu cpu-paper`` gives the cost of the ``cpu`` preset's extensions (cross-scan edges,
+mean pooling, incremental decoder) side by side. A preset may also be given as ``PRESET:FILE.yaml``,
+the preset with that file's ``model`` and ``train`` options over it.
 """
 
 from __future__ import annotations
@@ -47,7 +46,8 @@ def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
     peak = torch.cuda.max_memory_allocated() if device == "cuda" else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     Path(out).write_text(json.dumps({
         "preset": preset, "device": device, "batch_size": cfg.train.batch_size, "window": cfg.model.window,
-        "num_points": cfg.model.num_points, "sampled_points": cfg.model.sampled_points, "steps": steps, "windows_per_s": statistics.median(rates[2:] or rates),
+        "num_points": cfg.model.sampling.num_points, "reference_points": cfg.model.reference_points, "steps": steps,
+        "windows_per_s": statistics.median(rates[2:] or rates),
         "seconds_per_step": cfg.train.batch_size / statistics.median(rates[2:] or rates), "peak_bytes": peak,
         "parameters": sum(p.numel() for p in __import__("hapose.model", fromlist=["HAPoseNet"]).HAPoseNet(cfg.model).parameters()),
     }))
@@ -55,7 +55,7 @@ def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", nargs="+", default=["cpu", "paper"])
+    ap.add_argument("--presets", nargs="+", default=["cpu", "cpu-paper", "paper"])
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--store")
@@ -81,9 +81,9 @@ def main() -> None:
         results.append(json.loads(Path(out).read_text()))
     print(f"training benchmark on {args.device}, {args.steps} steps per preset (median after 2 warm-up steps)")
     width = max(7, *(len(r["preset"]) + 1 for r in results))
-    print(f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'rows':>6}{'params':>10}{'windows/s':>11}{'s/step':>8}{'peak mem':>11}")
+    print(f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'R':>6}{'params':>10}{'windows/s':>11}{'s/step':>8}{'peak mem':>11}")
     for r in results:
-        print(f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}{r['sampled_points']:>6}{r['parameters']:>10,}"
+        print(f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}{r['reference_points']:>6}{r['parameters']:>10,}"
               f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{r['peak_bytes'] / 2**30:>9.2f} GiB")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))

@@ -23,10 +23,10 @@ import sys
 import numpy as np
 import torch
 
-from hapose.model.config import ModelConfig
-from hapose.pipelines.predict import load_model
-from hapose.pipelines.train import _val_specs, blind_guesses, evaluate_windows, is_turning, load_checkpoint, mean_motion
-from hapose.pipelines.windows import WindowDataset, WindowSpec
+from hapose.model import load_model, read_checkpoint
+from hapose.model.checkpoint import model_config
+from hapose.pipelines.train import WindowDataset, WindowSpec, validate_windows
+from hapose.pipelines.train.validation import blind_guesses, is_turning, mean_motion, validation_windows
 from hapose.store import PoseStore
 
 
@@ -38,9 +38,9 @@ SHIFTS = (0.0, 0.5, 1.0, 2.0)  # m a scan
 
 
 def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
-    ckpt = load_checkpoint(ckpt_path)
+    ckpt = read_checkpoint(ckpt_path)
     model = load_model(ckpt)
-    mcfg, tcfg = ModelConfig.model_validate(ckpt["config"]["model"]), ckpt["config"]["train"]
+    mcfg, tcfg = model_config(ckpt), ckpt["config"]["train"]
     store = PoseStore(location)
     val = list(tcfg["val_sequences"])
     train = tcfg["train_sequences"] or [s for s in store.complete_sequences if s not in val]
@@ -50,8 +50,8 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
     true_dist, pred_dist, stopped_dist, shifted = [], [], [], []
     print(f"{ckpt_path} (step {ckpt['step']}) on {location}")
     for name in names:
-        specs = _val_specs(store, [name], mcfg.window, tcfg["val_windows"])
-        ds = WindowDataset.for_model(location, [name], mcfg, specs=specs, seed=tcfg["seed"])
+        specs = validation_windows(store, [name], mcfg.window, tcfg["val_windows"])
+        ds = WindowDataset(location, [name], mcfg, specs=specs, seed=tcfg["seed"])
         in_val = name in val
 
         def record(p: np.ndarray, g: np.ndarray) -> None:
@@ -62,17 +62,20 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
             true_dist.append(np.linalg.norm(g[-1, :3, 3]))
             pred_dist.append(np.linalg.norm(p[-1, :3, 3]))
 
-        res = evaluate_windows(model, ds, "cpu", guesses=guesses, on_window=record)
-        stopped = WindowDataset.for_model(location, [name], mcfg, seed=tcfg["seed"],
-                                          specs=[WindowSpec(s.sequence, s.start, 0, s.window) for s in specs])
-        evaluate_windows(model, stopped, "cpu", on_window=lambda p, g: stopped_dist.append(np.linalg.norm(p[-1, :3, 3])))
+        res = validate_windows(model, ds, "cpu", guesses=guesses, on_window=record).to_dict()
+        stopped = WindowDataset(location, [name], mcfg, seed=tcfg["seed"],
+                                specs=[WindowSpec(s.sequence, s.start, 0, s.window) for s in specs])
+        validate_windows(model, stopped, "cpu", on_window=lambda p, g: stopped_dist.append(np.linalg.norm(p[-1, :3, 3])))
         if in_val:
             for k in range(0, len(stopped), max(1, len(stopped) // 5)):
-                first = stopped[k]["points"][0]
+                item = stopped[k]
+                first = item.get("reference", item["points"])[0]  # all the rows the model reads
                 steps = np.arange(mcfg.window, dtype=np.float32)[:, None, None]
-                windows = np.stack([first - v * steps * np.eye(first.shape[1], dtype=np.float32)[0] for v in SHIFTS])
+                rows = np.stack([first - v * steps * np.eye(first.shape[1], dtype=np.float32)[0] for v in SHIFTS])
+                windows = ds.sampler.split(rows)
+                ref = torch.from_numpy(windows.reference) if windows.reference is not None else None
                 with torch.no_grad():
-                    shifted.append(model(torch.from_numpy(windows))[:, -1, 0, 3].numpy())
+                    shifted.append(model(torch.from_numpy(windows.points), ref)[:, -1, 0, 3].numpy())
         role = "held out" if in_val else "trained on"
         print(f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
               f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
