@@ -1,0 +1,21 @@
+# The fast preset for simulated drives (hapose simulate): the same steps without KITTI's
+# vertical-angle correction, which simulated scans do not need (their beams are exact).
+preprocess:
+  crop:
+    min_range: 2.5
+    max_range: 80.0
+  correction:
+    kitti_vertical_angle: false
+  voxel:
+    size: 0.4
+  ground:
+    enabled: true
+    distance_threshold: 0.15
+    num_iterations: 200
+  normals:
+    radius: 1.5
+    max_nn: 20
+  padding:
+    max_points: 8192
+  store:
+    scans_per_shard: 4
