@@ -1,0 +1,22 @@
+# A quick preset for tests and demos: coarse voxels, small P_max. Same steps as paper.yaml.
+preprocess:
+  crop:
+    min_range: 2.5
+    max_range: 80.0
+  correction:
+    kitti_vertical_angle: true
+  voxel:
+    size: 0.4
+  ground:
+    enabled: true
+    distance_threshold: 0.15
+    num_iterations: 200
+  normals:
+    radius: 1.5
+    max_nn: 20
+  padding:
+    max_points: 8192
+  store:
+    scans_per_shard: 4
+    codec: zstd
+    level: 3
