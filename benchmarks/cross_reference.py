@@ -46,7 +46,7 @@ def main() -> None:
           f"(median over {args.pairs} pairs)")
     for name in args.sequences.split(","):
         seq = store.sequence(name)
-        t_steps = consecutive_relative(seq.poses)[:, :3, 3]  # entry i - 1: scan i in scan i - 1's frame
+        t_steps = consecutive_relative(seq.poses_velo)[:, :3, 3]  # entry i - 1: scan i in scan i - 1's frame
         rng = np.random.default_rng(0)
         pairs = rng.integers(1, len(t_steps) + 1, args.pairs)
         scans = {int(i): seq.scan(int(i))[:, :6] for i in np.r_[pairs, pairs - 1]}

@@ -67,8 +67,9 @@ class StoredSequence:
         return self.array("num_points")
 
     @property
-    def poses(self) -> np.ndarray:
-        """GT ``(F, 4, 4)`` ``T_velo0_veloi``."""
+    def poses_velo(self) -> np.ndarray:
+        """GT ``(F, 4, 4)`` ``T_velo0_veloi`` (the store's ``poses`` array), as
+        :attr:`hapose.datasets.KittiSequence.poses_velo`."""
         return self.array("poses")
 
     @property

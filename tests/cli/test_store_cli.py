@@ -59,7 +59,7 @@ def test_skip_bad_scans_records_the_scan_as_missing(kitti_bad, tmp_path):
     cfg = load_preprocess_config("fast")
     good = preprocess_scan(load_scan(root / "sequences/00/velodyne/000001.bin"), 1, cfg)
     np.testing.assert_array_equal(seq.points[1], good.points)
-    assert seq.poses.shape == (2, 4, 4)  # the GT of the missing scan is kept
+    assert seq.poses_velo.shape == (2, 4, 4)  # the GT of the missing scan is kept
     r = invoke("inspect", store, "--verify", "--quiet")
     assert r.exit_code == 0
     assert "verified: 2 scans of 1 sequences match their checksums and fingerprints" in r.stdout

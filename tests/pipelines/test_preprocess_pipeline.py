@@ -46,7 +46,7 @@ def test_parallel_write_equals_serial_computation(parallel_store, kitti_sample, 
             np.testing.assert_array_equal(stored.points[i], r.points, err_msg=f"{seq.name}/{i}")
             assert stored.num_points[i] == r.num_points
             np.testing.assert_array_equal(stored.array("ground_plane")[i], r.ground_plane.astype(np.float32))
-        np.testing.assert_array_equal(stored.poses, seq.poses_velo)
+        np.testing.assert_array_equal(stored.poses_velo, seq.poses_velo)
         np.testing.assert_array_equal(stored.array("timestamps"), seq.timestamps)
         np.testing.assert_array_equal(stored.T_cam0_velo, seq.T_cam0_velo)
     assert ps.verify() == {"00": 11, "07": 10}

@@ -64,7 +64,7 @@ def test_round_trip(tmp_path_factory, F, S, P, codec, seed):
         np.testing.assert_array_equal(seq.points[i], r.points)
         np.testing.assert_array_equal(seq.scan(i), r.points[: r.num_points])
     np.testing.assert_array_equal(seq.num_points, [r.num_points for r in results.values()])
-    np.testing.assert_array_equal(seq.poses, m.poses_velo)
+    np.testing.assert_array_equal(seq.poses_velo, m.poses_velo)
     np.testing.assert_allclose(seq.array("relative_poses"), consecutive_relative(m.poses_velo))
     np.testing.assert_array_equal(seq.array("frame_ids"), m.frame_ids)
     assert seq.points.chunks == (1, P, 7) and seq.points.shards == (S, P, 7)

@@ -87,14 +87,14 @@ class WindowDataset:
             seq = store.sequence(name)
             if not seq.has_gt:
                 raise StoreError(f"sequence {name} in {self.location} has no ground truth; training needs GT poses")
-            self._poses[name] = seq.poses
+            self._poses[name] = seq.poses_velo
             ok = seq.array("scan_ok")
             for s in augment.strides:
                 starts[(name, s)] = valid_starts(ok, self.window, s)
         self._starts = starts
         self.strides = tuple(s for s in augment.strides if any(len(starts[(n, s)]) for n in self.sequences))
         self.length = len(specs) if specs is not None else length
-        self._store = None  # opened lazily in each DataLoader worker
+        self._opened: dict = {}  # StoredSequence by name, opened lazily in each DataLoader worker
 
     def num_windows(self, stride: int = 1) -> int:
         return sum(len(self._starts.get((n, stride), [])) for n in self.sequences)
@@ -103,11 +103,11 @@ class WindowDataset:
         return self.length
 
     def _sequence(self, name: str):
-        if self._store is None:
+        if name not in self._opened:
             from hapose.store import PoseStore
 
-            self._store = PoseStore(self.location)
-        return self._store.sequence(name)
+            self._opened[name] = PoseStore(self.location).sequence(name)
+        return self._opened[name]
 
     def spec(self, index: int, rng: np.random.Generator) -> WindowSpec:
         if self.specs is not None:

@@ -171,7 +171,7 @@ def run_train(
     validation = None
     if val_specs:
         val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1, specs=val_specs)
-        guesses = blind_guesses(mean_motion([store.sequence(s).poses for s in train_seqs]), mcfg.window)
+        guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
         validation = ValidationHook(val_ds, guesses, lambda: ema.module if ema is not None else model, log,
                                     every=tcfg.val_every, last_step=tcfg.steps, batch_size=tcfg.batch_size,
                                     device=device)

@@ -40,7 +40,7 @@ def test_items_are_deterministic_and_relative_to_the_first_scan(sample_store):
     np.testing.assert_allclose(a["poses"][0], np.eye(4), atol=1e-6)
     from hapose.store import PoseStore
 
-    P = PoseStore(sample_store).sequence(a["sequence"]).poses
+    P = PoseStore(sample_store).sequence(a["sequence"]).poses_velo
     idx = a["start"] + a["stride"] * np.arange(5)
     np.testing.assert_allclose(a["poses"], np.linalg.inv(P[idx[0]]) @ P[idx], atol=1e-5)
     assert {ds[i]["stride"] for i in range(10)} <= {1, 2}
