@@ -36,7 +36,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
-    from hapose.datasets.simulate import simulate_drive
+    from hapose.datasets.sim import simulate_drive
     from hapose.eval.evaluation import evaluate_sequence
     from hapose.pipelines.evaluate import run_evaluate
     from hapose.pipelines.predict import (

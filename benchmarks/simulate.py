@@ -24,7 +24,7 @@ def main() -> None:
     import numpy as np
     import open3d  # noqa: F401  (imported up front: its import time is not simulation time)
 
-    from hapose.datasets.simulate import simulate_drive
+    from hapose.datasets.sim import simulate_drive
 
     rates, scene, cast, points, tris = [], [], [], [], []
     for run in range(args.runs):

@@ -20,7 +20,7 @@ def simulate(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
     """Simulate LiDAR drives through procedural streets (HDL-64E model, exact GT) as KITTI files."""
-    from hapose.datasets.simulate import simulate_drive
+    from hapose.datasets.sim import simulate_drive
 
     setup_logging(verbose)
     results = simulate_drive(out_root, sequences, frames, seed, overwrite=overwrite, progress=not quiet)

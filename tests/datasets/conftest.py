@@ -17,14 +17,14 @@ SIM_FRAMES = 30
 @dataclass(frozen=True)
 class SimDrive:
     root: Path
-    result: object  # hapose.datasets.simulate.SimulatedSequence
+    result: object  # hapose.datasets.sim.SimulatedSequence
     seconds: float  # wall time of simulate_drive, scene building included
 
 
 @pytest.fixture(scope="session")
 def sim_drive(tmp_path_factory) -> SimDrive:
     """A 30-scan simulated KITTI drive (sequence 00, seed 28) written once per session."""
-    from hapose.datasets.simulate import simulate_drive
+    from hapose.datasets.sim import simulate_drive
 
     root = tmp_path_factory.mktemp("sim") / "kitti"
     t0 = time.perf_counter()

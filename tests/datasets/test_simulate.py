@@ -8,7 +8,7 @@ import io
 import numpy as np
 import pytest
 
-from hapose.datasets import simulate as sim
+from hapose.datasets import sim
 from hapose.datasets.kitti import load_scan, open_kitti
 from hapose.errors import ConfigError
 from hapose.geometry import inverse, is_rigid

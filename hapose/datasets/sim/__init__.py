@@ -1,0 +1,93 @@
+"""Simulated KITTI odometry drives: procedural streets, a KITTI-like ego route and an HDL-64E model.
+
+Every drive is written in exactly the KITTI odometry layout (see :mod:`hapose.datasets.kitti`), so
+hapose's reader, pykitti, KISS-ICP and evo read it as if it were KITTI::
+
+    ROOT/sequences/XX/velodyne/NNNNNN.bin   float32 x y z reflectance, LiDAR frame
+    ROOT/sequences/XX/calib.txt             P0-P3 and Tr (= T_cam0_velo), 12 numbers each
+    ROOT/sequences/XX/times.txt             one timestamp (s) a scan, 10 Hz
+    ROOT/poses/XX.txt                       GT T_cam0_0_cam0_i = Tr @ T_velo_0_velo_i @ inv(Tr)
+    ROOT/simulate/XX.json                   the arguments and model the sequence was made with
+
+The parts are small pure functions, one module each, composed by :func:`simulate_drive`
+(:mod:`.drive`):
+
+* :mod:`.streets`: :func:`make_street_grid` / :func:`make_terrain`, a street network (a grid of
+  streets 7-10.5 m from kerb to kerb, sidewalks and kerbs, blocks of 70-160 m) on gently rolling
+  ground.
+* :mod:`.route`: :func:`simulate_trajectory`, a right-hand-traffic route along the streets,
+  turning at junctions, with a speed profile of 0-15 m/s (accelerations, braking, stops at some
+  junctions, slow turns) and the pitch/roll that slopes, braking and cornering give a car.
+* :mod:`.scene` / :mod:`.meshes`: :func:`populate_blocks` / :func:`scene_mesh`, what stands along
+  the streets, as triangle meshes: facades with windows, doors and balconies at 3-15 m from the
+  kerb, parked cars, poles, signs, trees, bushes, walls, fences and hedges. Only the blocks within
+  sensor range of the route are built, one Open3D ``RaycastingScene`` per stretch of route
+  (:func:`plan_chunks`).
+* :mod:`.sensor`: :class:`BeamModel` and :func:`cast_scan`, a Velodyne HDL-64E: 64 beams from +2.0
+  to -24.8 deg, 2000 azimuth steps, 120 m range, Gaussian range noise, drop-outs, reflectance from
+  the surface class (:mod:`.surfaces`) and the incidence angle.
+* :mod:`.kitti_files`: :func:`write_calib` / :func:`write_poses` / :func:`write_times`, the KITTI
+  text files.
+
+Scans are taken at one pose per scan (no motion distortion); see ``docs/simulate.md`` for what
+differs from real KITTI. The same arguments give byte-identical files: every random choice comes
+from ``numpy.random.SeedSequence([seed, sequence])`` and its spawned children, and the ray
+casting runs on one Open3D thread (TBB ordering must not be able to decide which of two coincident
+faces a ray reports).
+"""
+
+from hapose.datasets.sim.drive import (
+    SIM_VERSION,
+    SimulatedSequence,
+    check_simulate_args,
+    sequence_seed,
+    sequence_trajectory,
+    simulate_drive,
+    simulate_sequence,
+)
+from hapose.datasets.sim.kitti_files import T_CAM0_VELO, write_calib, write_poses, write_times
+from hapose.datasets.sim.meshes import Mesh, ground_mesh, instances_mesh, plan_chunks, scene_mesh
+from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, SENSOR_HEIGHT, Trajectory, simulate_trajectory
+from hapose.datasets.sim.scene import BOX, CYLINDER, SPHERE, Instances, populate_blocks
+from hapose.datasets.sim.sensor import BeamModel, Raycaster, cast_scan
+from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, make_terrain
+from hapose.datasets.sim.surfaces import CLASS_ID, CLASS_NAMES, CLASSES
+
+__all__ = [
+    "BOX",
+    "CLASSES",
+    "CLASS_ID",
+    "CLASS_NAMES",
+    "CYLINDER",
+    "MAX_SPEED",
+    "SCAN_PERIOD",
+    "SENSOR_HEIGHT",
+    "SIM_VERSION",
+    "SPHERE",
+    "T_CAM0_VELO",
+    "BeamModel",
+    "Instances",
+    "Mesh",
+    "Raycaster",
+    "SimulatedSequence",
+    "StreetGrid",
+    "Terrain",
+    "Trajectory",
+    "cast_scan",
+    "check_simulate_args",
+    "ground_mesh",
+    "instances_mesh",
+    "make_street_grid",
+    "make_terrain",
+    "plan_chunks",
+    "populate_blocks",
+    "scene_mesh",
+    "sequence_seed",
+    "sequence_trajectory",
+    "simulate_drive",
+    "simulate_sequence",
+    "simulate_trajectory",
+    "write_calib",
+    "write_poses",
+    "write_times",
+]

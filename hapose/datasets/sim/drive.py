@@ -1,0 +1,257 @@
+"""Whole simulated sequences: seeds, argument checks, and writing a drive in the KITTI layout.
+
+A sequence is written into ``sequences/.XX.partial/``; its pose file is moved to
+``poses/XX.txt`` and then the folder is renamed to ``sequences/XX`` as the last step. A
+``sequences/XX`` folder therefore only ever exists complete; a left-over ``.XX.partial`` (which
+KITTI readers ignore) is removed by the next run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from hapose.datasets.kitti import parse_sequences
+from hapose.datasets.sim.kitti_files import write_calib, write_poses, write_times
+from hapose.datasets.sim.meshes import plan_chunks, scene_mesh
+from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, Trajectory, simulate_trajectory
+from hapose.datasets.sim.sensor import BeamModel, Raycaster, cast_scan
+from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, make_terrain
+from hapose.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+SIM_VERSION = 1  # bump when the same arguments no longer give the same bytes
+
+
+@dataclass(frozen=True)
+class SimulatedSequence:
+    """What :func:`simulate_drive` wrote for one sequence.
+
+    Attributes:
+        name: two-digit sequence name.
+        sequence_dir: ``ROOT/sequences/XX``.
+        num_frames: scans written.
+        poses_velo: ``(F, 4, 4)`` GT ``T_velo_0_velo_i`` (what ``open_kitti`` gives back).
+        trajectory: the drive in the scene's world frame.
+        points_per_scan: ``(F,)`` int64.
+        length_m: metres driven.
+        scene_seconds: time spent building meshes and Open3D scenes.
+        raycast_seconds: time spent casting rays and writing scans.
+        num_triangles: triangles over all stretches' scenes.
+    """
+
+    name: str
+    sequence_dir: Path
+    num_frames: int
+    poses_velo: np.ndarray
+    trajectory: Trajectory
+    points_per_scan: np.ndarray
+    length_m: float
+    scene_seconds: float
+    raycast_seconds: float
+    num_triangles: int
+
+    @property
+    def seconds(self) -> float:
+        return self.scene_seconds + self.raycast_seconds
+
+
+def sequence_seed(seed: int, name: str) -> np.random.SeedSequence:
+    """The root of every random choice of sequence ``name`` under ``seed``."""
+    return np.random.SeedSequence([int(seed), int(name)])
+
+
+def _child(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=ss.spawn_key + key))
+
+
+def sequence_trajectory(seed: int, name: str, num_frames: int) -> tuple[StreetGrid, Terrain, Trajectory]:
+    """The street grid, ground and ego drive of sequence ``name`` (cheap: no meshes, no rays)."""
+    ss = sequence_seed(seed, name)
+    reach = MAX_SPEED * SCAN_PERIOD * num_frames + 400.0
+    grid = make_street_grid(_child(ss, 0), reach)
+    terrain = make_terrain(_child(ss, 1))
+    traj = simulate_trajectory(grid, terrain, _child(ss, 2), num_frames)
+    return grid, terrain, traj
+
+
+def check_simulate_args(out_root: Path, names: list[str], num_frames: int, seed: int, overwrite: bool) -> None:
+    """Refuse bad arguments before any work starts.
+
+    Raises:
+        ConfigError: ``num_frames < 1``, a negative seed, an ``out_root`` that is not a folder, or
+            a sequence that exists already (without ``overwrite``).
+    """
+    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
+        raise ConfigError(f"frames = {num_frames}: a drive needs at least one scan; ask for a positive number of scans (--frames)")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"seed = {seed}: seeds are non-negative integers; give one such as 0 (--seed)")
+    if out_root.exists() and not out_root.is_dir():
+        raise ConfigError(f"{out_root} is a file; OUT_ROOT must be a folder to hold sequences/ and poses/")
+    if not names:
+        raise ConfigError("no sequence given; name sequences such as 00,01 or 00-03")
+    for n in names:
+        seq_dir = out_root / "sequences" / n
+        if seq_dir.exists() and not overwrite:
+            raise ConfigError(
+                f"{seq_dir} exists already; choose another OUT_ROOT or sequence, or pass --overwrite to replace it"
+            )
+
+
+def simulate_sequence(
+    out_root: Path,
+    name: str,
+    num_frames: int,
+    seed: int = 0,
+    *,
+    beams: BeamModel | None = None,
+    overwrite: bool = False,
+    on_scan: Callable[[int], None] | None = None,
+) -> SimulatedSequence:
+    """Simulate and write one sequence (see :func:`simulate_drive`)."""
+    import open3d as o3d
+
+    beams = beams or BeamModel()
+    out_root = Path(out_root)
+    t0 = time.perf_counter()
+    ss = sequence_seed(seed, name)
+    grid, terrain, traj = sequence_trajectory(seed, name, num_frames)
+    poses_velo = traj.poses_velo
+
+    seq_root = out_root / "sequences"
+    final = seq_root / name
+    partial = seq_root / f".{name}.partial"
+    if partial.exists():
+        shutil.rmtree(partial)
+    (partial / "velodyne").mkdir(parents=True)
+    (out_root / "poses").mkdir(parents=True, exist_ok=True)
+
+    rays = beams.rays()
+    cache: dict = {}
+    margin = beams.max_range + 5.0
+    scene_s, cast_s, ntri = time.perf_counter() - t0, 0.0, 0
+    counts = np.zeros(num_frames, dtype=np.int64)
+    positions = traj.T_world_velo[:, :3, 3]
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        for start, stop in plan_chunks(positions):
+            t1 = time.perf_counter()
+            lo, hi = positions[start:stop, :2].min(0) - margin, positions[start:stop, :2].max(0) + margin
+            mesh = scene_mesh(grid, terrain, (lo[0], hi[0], lo[1], hi[1]), ss, cache)
+            caster = Raycaster(mesh)
+            ntri += mesh.triangles.shape[0]
+            t2 = time.perf_counter()
+            scene_s += t2 - t1
+            for k in range(start, stop):
+                pts = cast_scan(caster, traj.T_world_velo[k], beams, _child(ss, 4, k), rays)
+                pts.tofile(partial / "velodyne" / f"{k:06d}.bin")
+                counts[k] = pts.shape[0]
+                if on_scan is not None:
+                    on_scan(1)
+            cast_s += time.perf_counter() - t2
+            del caster
+    finally:
+        o3d.utility.set_max_threads(threads)
+
+    write_calib(partial / "calib.txt")
+    write_times(partial / "times.txt", num_frames)
+    info_dir = out_root / "simulate"
+    info_dir.mkdir(exist_ok=True)
+    info = {
+        "generator": "hapose.datasets.simulate",
+        "sim_version": SIM_VERSION,
+        "sequence": name,
+        "seed": int(seed),
+        "num_frames": int(num_frames),
+        "beam_model": {k: (list(v) if isinstance(v, tuple) else v) for k, v in beams.__dict__.items()},
+        "length_m": round(traj.length, 3),
+        "mean_points": float(np.round(counts.mean(), 1)),
+    }
+    (info_dir / f"{name}.json").write_text(json.dumps(info, indent=2) + "\n")
+    tmp_poses = out_root / "poses" / f".{name}.txt.partial"
+    write_poses(tmp_poses, poses_velo)
+    os.replace(tmp_poses, out_root / "poses" / f"{name}.txt")
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(partial, final)  # the commit point: sequences/XX appears complete
+    return SimulatedSequence(
+        name=name,
+        sequence_dir=final,
+        num_frames=num_frames,
+        poses_velo=poses_velo,
+        trajectory=traj,
+        points_per_scan=counts,
+        length_m=traj.length,
+        scene_seconds=scene_s,
+        raycast_seconds=cast_s,
+        num_triangles=ntri,
+    )
+
+
+def simulate_drive(
+    out_root: Path | str,
+    sequences: Sequence[str] | str = ("00",),
+    num_frames: int = 200,
+    seed: int = 0,
+    *,
+    beams: BeamModel | None = None,
+    overwrite: bool = False,
+    progress: bool | Callable[[int], None] = True,
+) -> list[SimulatedSequence]:
+    """Simulate KITTI-format drives under ``out_root``.
+
+    Each sequence gets its own streets, objects and route, drawn from
+    ``SeedSequence([seed, int(name)])``; the same arguments give byte-identical files.
+
+    Args:
+        out_root: the KITTI odometry root to write (created if absent).
+        sequences: names (``["00", "01"]``) or a selection string (``"00,01"``, ``"00-03"``).
+        num_frames: scans per sequence (10 Hz).
+        seed: non-negative integer.
+        beams: the LiDAR model; the default is the HDL-64E of :class:`BeamModel`.
+        overwrite: replace sequences that exist already instead of refusing.
+        progress: show a tqdm bar (``True``), nothing (``False``), or call this with each scan count.
+
+    Returns:
+        One :class:`SimulatedSequence` a sequence, in the order asked.
+
+    Raises:
+        ConfigError: bad arguments (see :func:`check_simulate_args`); nothing is written then.
+        InvalidDatasetError: a sequence selection string that does not parse.
+    """
+    out_root = Path(out_root).expanduser()
+    names = parse_sequences(sequences) if isinstance(sequences, str) else [f"{int(n):02d}" for n in sequences]
+    check_simulate_args(out_root, names or [], num_frames, seed, overwrite)
+    out_root.mkdir(parents=True, exist_ok=True)
+
+    bar = None
+    if progress is True:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(names) * num_frames, unit="scan", desc="simulate", smoothing=0.1)
+        on_scan = bar.update
+    elif callable(progress):
+        on_scan = progress
+    else:
+        on_scan = None
+    results = []
+    try:
+        for name in names:
+            results.append(
+                simulate_sequence(out_root, name, num_frames, seed, beams=beams, overwrite=overwrite, on_scan=on_scan)
+            )
+            logger.info("sequence %s: %d scans, %.0f m", name, num_frames, results[-1].length_m)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results
