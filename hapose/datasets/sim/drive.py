@@ -80,7 +80,7 @@ def sequence_trajectory(seed: int, name: str, num_frames: int) -> tuple[StreetGr
     reach = MAX_SPEED * SCAN_PERIOD * num_frames + 400.0
     grid = make_street_grid(_child(ss, 0), reach)
     terrain = make_terrain(_child(ss, 1))
-    traj = simulate_trajectory(grid, terrain, _child(ss, 2), num_frames)
+    traj = simulate_trajectory(grid, terrain, _child(ss, 2), num_frames=num_frames)
     return grid, terrain, traj
 
 

@@ -19,6 +19,8 @@ SCAN_PERIOD = 0.1  # s, 10 Hz
 MAX_SPEED = 15.0  # m/s
 
 _DIRS = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])  # E, N, W, S
+_PATH_STEP = 0.05  # m between samples of the lane centre line
+_A_LAT, _A_ACC, _A_BRAKE = 2.0, 1.5, 2.5  # m/s^2: in turns, speeding up, braking
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,56 @@ class Trajectory:
         return P
 
 
+@dataclass(frozen=True)
+class _Junction:
+    """A junction the route passes, and what the car does there.
+
+    Attributes:
+        centre: ``(2,)`` world xy of the junction centre.
+        turn: +1 left, -1 right, 0 straight on.
+        corner: index into the route's corners of the turn taken here (None going straight).
+        cross_half: half width (m) of the crossing street, sidewalks included.
+        stop: whether the car stops before the junction.
+        dwell: how long (s) it stands there if it stops.
+    """
+
+    centre: np.ndarray
+    turn: int
+    corner: int | None
+    cross_half: float
+    stop: bool
+    dwell: float
+
+
+@dataclass(frozen=True)
+class _Route:
+    """A right-angled route: ``corners (C, 2)`` world xy (start, turns..., end), ``radii (C,)`` m of
+    the turn at each corner (0 at the ends), and the junctions passed, in order."""
+
+    corners: np.ndarray
+    radii: np.ndarray
+    junctions: list[_Junction]
+
+
+@dataclass(frozen=True)
+class _Path:
+    """A route's lane centre line, filleted and smoothed, sampled every few centimetres.
+
+    Attributes:
+        xy: ``(S, 2)`` world positions.
+        heading: ``(S,)`` unwrapped rad.
+        curvature: ``(S,)`` 1/m.
+        s: ``(S,)`` arc length (m).
+        arcs: corner index -> ``(s_start, s_end)`` of its turn.
+    """
+
+    xy: np.ndarray
+    heading: np.ndarray
+    curvature: np.ndarray
+    s: np.ndarray
+    arcs: dict[int, tuple[float, float]]
+
+
 def _lane_line(grid: StreetGrid, heading: int, street: int) -> float:
     """Coordinate of the lane centre line across the street (y for E/W, x for N/S)."""
     right = np.array([_DIRS[heading][1], -_DIRS[heading][0]])
@@ -57,7 +109,7 @@ def _lane_line(grid: StreetGrid, heading: int, street: int) -> float:
     return float(grid.xs[street] + right[0] * grid.lane_offset(0, street))
 
 
-def _plan_route(grid: StreetGrid, rng: np.random.Generator, length: float) -> dict:
+def _plan_route(grid: StreetGrid, rng: np.random.Generator, length: float) -> _Route:
     """Corners and junction events of a route at least ``length`` m long.
 
     Starts on the E-W street through the grid origin, heading east, 8-60 m before a junction; at
@@ -71,7 +123,7 @@ def _plan_route(grid: StreetGrid, rng: np.random.Generator, length: float) -> di
     start = np.array([cross_edge - rng.uniform(8.0, 60.0), y0])
     corners = [start]  # polyline vertices: start, turn corners..., end
     radii = [0.0]
-    junctions = []  # (corner index before it, point of junction centre, turn, half width of cross street)
+    junctions = []
     run = 0.0
     pos = start.copy()
     while run < length:
@@ -99,14 +151,14 @@ def _plan_route(grid: StreetGrid, rng: np.random.Generator, length: float) -> di
             radii.append(R)
             street = new_street
         junctions.append(
-            {
-                "centre": centre,
-                "turn": turn,
-                "corner": len(corners) - 1 if turn else None,
-                "cross_half": float(cross_half),
-                "stop": bool(rng.uniform() < 0.25),
-                "dwell": float(rng.uniform(1.0, 4.0)),
-            }
+            _Junction(
+                centre=centre,
+                turn=turn,
+                corner=len(corners) - 1 if turn else None,
+                cross_half=float(cross_half),
+                stop=bool(rng.uniform() < 0.25),
+                dwell=float(rng.uniform(1.0, 4.0)),
+            )
         )
         heading = new_heading
         i, j = ni, nj
@@ -117,16 +169,12 @@ def _plan_route(grid: StreetGrid, rng: np.random.Generator, length: float) -> di
     end = pos + _DIRS[heading] * 150.0
     corners.append(end)
     radii.append(0.0)
-    return {"corners": np.array(corners), "radii": np.array(radii), "junctions": junctions}
+    return _Route(np.array(corners), np.array(radii), junctions)
 
 
-def _sample_path(corners: np.ndarray, radii: np.ndarray, ds: float):
-    """Fillet a right-angled polyline and sample it every ``ds`` m.
-
-    Returns:
-        ``xy (S, 2)``, ``heading (S,)`` unwrapped rad, ``curvature (S,)`` 1/m, ``s (S,)`` m, and
-        per corner the arc's ``(s_start, s_end)``.
-    """
+def _sample_path(corners: np.ndarray, radii: np.ndarray, ds: float) -> _Path:
+    """Fillet a right-angled polyline (``corners (C, 2)``, turn ``radii (C,)``) and sample it every
+    ``ds`` m."""
     pieces_xy = []
     arcs = {}
     s_total = 0.0
@@ -170,56 +218,56 @@ def _sample_path(corners: np.ndarray, radii: np.ndarray, ds: float):
     d = np.gradient(xy, s, axis=0)
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     curvature = np.gradient(heading, s)
-    return xy, heading, curvature, s, arcs
+    return _Path(xy, heading, curvature, s, arcs)
 
 
-def simulate_trajectory(
-    grid: StreetGrid, terrain: Terrain, rng: np.random.Generator, num_frames: int
-) -> Trajectory:
-    """A KITTI-like ego drive of ``num_frames`` scans at 10 Hz along ``grid``'s streets.
-
-    Cruise speeds of 6-14.5 m/s a street, acceleration up to 1.5 m/s^2, braking up to 2.5 m/s^2,
-    turns at 2 m/s^2 lateral, stops of 1-4 s at a quarter of the junctions; 30 % of drives start
-    from rest. Pitch and roll follow the ground slope under the car, plus braking dive (0.3 deg per
-    m/s^2), cornering roll (0.45 deg per m/s^2) and a little suspension motion.
-    """
-    T = (num_frames - 1) * SCAN_PERIOD
-    need = MAX_SPEED * T + 60.0
-    route = _plan_route(grid, rng, need)
-    ds = 0.05
-    xy, heading, curvature, s, arcs = _sample_path(route["corners"], route["radii"], ds)
-
-    # Speed caps along the path: a cruise speed per leg, slow turns, then braking distances.
+def _speed_caps(path: _Path, rng: np.random.Generator) -> np.ndarray:
+    """``(S,)`` the highest speed (m/s) allowed at each path sample: a cruise speed per leg, slow
+    turns, then braking in time for every cap."""
+    s = path.s
     cap = np.full(s.size, MAX_SPEED)
-    leg_edges = [0.0] + [a for a, _ in arcs.values()] + [s[-1]]
+    leg_edges = [0.0] + [a for a, _ in path.arcs.values()] + [s[-1]]
     for a, b in zip(leg_edges[:-1], leg_edges[1:]):
         cap[(s >= a) & (s <= b)] = rng.uniform(6.0, 14.5)
-    a_lat, a_acc, a_brake = 2.0, 1.5, 2.5
-    cap = np.minimum(cap, np.sqrt(a_lat / np.maximum(np.abs(curvature), 1e-6)))
+    cap = np.minimum(cap, np.sqrt(_A_LAT / np.maximum(np.abs(path.curvature), 1e-6)))
     for k in range(s.size - 2, -1, -1):  # backward pass: brake in time for every cap
-        cap[k] = min(cap[k], math.sqrt(cap[k + 1] ** 2 + 2.0 * a_brake * (s[k + 1] - s[k])))
+        cap[k] = min(cap[k], math.sqrt(cap[k + 1] ** 2 + 2.0 * _A_BRAKE * (s[k + 1] - s[k])))
+    return cap
 
+
+def _junction_stops(route: _Route, path: _Path) -> list[tuple[float, float]]:
+    """``[(s_stop, dwell), ...]`` sorted: where (m along the path) the car stops, and for how long (s)."""
     stops = []
-    s_corner = {c: a for c, (a, _) in arcs.items()}
-    for jn in route["junctions"]:
-        if not jn["stop"]:
+    s_corner = {c: a for c, (a, _) in path.arcs.items()}
+    for jn in route.junctions:
+        if not jn.stop:
             continue
-        if jn["turn"]:
-            s_stop = s_corner[jn["corner"]] - 2.0
+        if jn.turn:
+            s_stop = s_corner[jn.corner] - 2.0
         else:
-            d = np.linalg.norm(xy - jn["centre"], axis=1)
-            s_stop = s[int(np.argmin(d))] - jn["cross_half"] - 2.0
-        stops.append((s_stop, jn["dwell"]))
+            d = np.linalg.norm(path.xy - jn.centre, axis=1)
+            s_stop = path.s[int(np.argmin(d))] - jn.cross_half - 2.0
+        stops.append((s_stop, jn.dwell))
     stops.sort()
+    return stops
 
+
+def _drive_along(
+    s: np.ndarray, cap: np.ndarray, stops: list[tuple[float, float]], rng: np.random.Generator, *, num_frames: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integrate the car along the path at 100 Hz under the caps, stopping at ``stops``.
+
+    Returns:
+        At each of the ``num_frames`` scans: ``(F,)`` arc length (m), speed (m/s) and the
+        longitudinal acceleration the body feels (m/s^2, low-passed).
+    """
     dt = 0.01
     steps_per_frame = int(round(SCAN_PERIOD / dt))
     pos, v = 0.0, (0.0 if rng.uniform() < 0.3 else float(cap[0]))
-    stops = [st for st in stops if st[0] > v * v / (2.0 * a_brake) + 5.0]  # no stop it cannot make
+    stops = [st for st in stops if st[0] > v * v / (2.0 * _A_BRAKE) + 5.0]  # no stop it cannot make
     wait_until = -1.0
     acc_f = 0.0
     s_frames, v_frames, acc_frames = [], [], []
-    t = 0.0
     for step in range(steps_per_frame * (num_frames - 1) + 1):
         if step % steps_per_frame == 0:
             s_frames.append(pos)
@@ -232,26 +280,61 @@ def simulate_trajectory(
             c = float(np.interp(pos, s, cap))
             if stops:
                 gap = stops[0][0] - pos
-                c = min(c, math.sqrt(0.0025 + 2.0 * a_brake * max(gap, 0.0)))
+                c = min(c, math.sqrt(0.0025 + 2.0 * _A_BRAKE * max(gap, 0.0)))
                 if gap <= 0.0:
                     wait_until = t + stops[0][1]
                     stops.pop(0)
                     c = 0.0
-            v_new = min(v + a_acc * dt, c)
+            v_new = min(v + _A_ACC * dt, c)
             v_new = max(v_new, 0.0)
         acc = (v_new - v) / dt
         acc_f += (acc - acc_f) * (dt / 0.4)  # the body lags the wheels
         v = v_new
         pos += v * dt
+    return np.asarray(s_frames), np.asarray(v_frames), np.asarray(acc_frames)
 
-    s_f = np.asarray(s_frames)
+
+def _rotation(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """``(F, 3, 3)`` ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` from ``(F,)`` angles (rad)."""
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cr, sr = np.cos(roll), np.sin(roll)
+    R = np.empty((yaw.shape[0], 3, 3))
+    R[:, 0, 0] = cy * cp
+    R[:, 0, 1] = cy * sp * sr - sy * cr
+    R[:, 0, 2] = cy * sp * cr + sy * sr
+    R[:, 1, 0] = sy * cp
+    R[:, 1, 1] = sy * sp * sr + cy * cr
+    R[:, 1, 2] = sy * sp * cr - cy * sr
+    R[:, 2, 0] = -sp
+    R[:, 2, 1] = cp * sr
+    R[:, 2, 2] = cp * cr
+    return R
+
+
+def simulate_trajectory(
+    grid: StreetGrid, terrain: Terrain, rng: np.random.Generator, *, num_frames: int
+) -> Trajectory:
+    """A KITTI-like ego drive of ``num_frames`` scans at 10 Hz along ``grid``'s streets.
+
+    Cruise speeds of 6-14.5 m/s a street, acceleration up to 1.5 m/s^2, braking up to 2.5 m/s^2,
+    turns at 2 m/s^2 lateral, stops of 1-4 s at a quarter of the junctions; 30 % of drives start
+    from rest. Pitch and roll follow the ground slope under the car, plus braking dive (0.3 deg per
+    m/s^2), cornering roll (0.45 deg per m/s^2) and a little suspension motion.
+    """
+    T = (num_frames - 1) * SCAN_PERIOD
+    route = _plan_route(grid, rng, MAX_SPEED * T + 60.0)
+    path = _sample_path(route.corners, route.radii, _PATH_STEP)
+    s, xy = path.s, path.xy
+    cap = _speed_caps(path, rng)
+    stops = _junction_stops(route, path)
+    s_f, speed, acc_long = _drive_along(s, cap, stops, rng, num_frames=num_frames)
+
     x = np.interp(s_f, s, xy[:, 0])
     y = np.interp(s_f, s, xy[:, 1])
-    yaw = np.interp(s_f, s, heading)
-    kappa = np.interp(s_f, s, curvature)
-    speed = np.asarray(v_frames)
+    yaw = np.interp(s_f, s, path.heading)
+    kappa = np.interp(s_f, s, path.curvature)
     yaw_rate = speed * kappa
-    acc_long = np.asarray(acc_frames)
 
     # Slope of the ground under the car (1.4 m either way along and across its heading).
     fwd = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
@@ -265,23 +348,11 @@ def simulate_trajectory(
     pitch = -np.arctan(dz_f / (2 * h)) + np.radians(0.3) * acc_long + np.radians(0.05) * np.sin(2 * np.pi * 1.3 * t_f + ph[0]) * np.minimum(speed / 5.0, 1.0)
     roll = np.arctan(dz_l / (2 * h)) + np.radians(0.45) * speed * yaw_rate + np.radians(0.04) * np.sin(2 * np.pi * 0.9 * t_f + ph[1]) * np.minimum(speed / 5.0, 1.0)
 
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cr, sr = np.cos(roll), np.sin(roll)
-    R = np.empty((num_frames, 3, 3))
-    R[:, 0, 0] = cy * cp
-    R[:, 0, 1] = cy * sp * sr - sy * cr
-    R[:, 0, 2] = cy * sp * cr + sy * sr
-    R[:, 1, 0] = sy * cp
-    R[:, 1, 1] = sy * sp * sr + cy * cr
-    R[:, 1, 2] = sy * sp * cr - cy * sr
-    R[:, 2, 0] = -sp
-    R[:, 2, 1] = cp * sr
-    R[:, 2, 2] = cp * cr
+    R = _rotation(yaw, pitch, roll)
     base = np.stack([x, y, z], axis=1)
     T_world_velo = make_se3(R, base + R[:, :, 2] * SENSOR_HEIGHT)
     keep = s <= s_f[-1] + 1.0
-    path = xy[keep][:: int(round(0.5 / ds))]
-    if path.shape[0] == 0 or not np.allclose(path[-1], xy[keep][-1]):
-        path = np.concatenate([path, xy[keep][-1:]])
-    return Trajectory(T_world_velo, t_f, speed, yaw_rate, path, float(s_f[-1]))
+    path_xy = xy[keep][:: int(round(0.5 / _PATH_STEP))]
+    if path_xy.shape[0] == 0 or not np.allclose(path_xy[-1], xy[keep][-1]):
+        path_xy = np.concatenate([path_xy, xy[keep][-1:]])
+    return Trajectory(T_world_velo, t_f, speed, yaw_rate, path_xy, float(s_f[-1]))
