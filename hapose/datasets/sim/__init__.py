@@ -49,7 +49,7 @@ from hapose.datasets.sim.kitti_files import T_CAM0_VELO, write_calib, write_pose
 from hapose.datasets.sim.meshes import Mesh, ground_mesh, instances_mesh, plan_chunks, scene_mesh
 from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, SENSOR_HEIGHT, Trajectory, simulate_trajectory
 from hapose.datasets.sim.scene import BOX, CYLINDER, SPHERE, Instances, populate_blocks
-from hapose.datasets.sim.sensor import BeamModel, Raycaster, cast_scan
+from hapose.datasets.sim.sensor import BeamModel, Raycaster, ScanSetup, cast_scan
 from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, make_terrain
 from hapose.datasets.sim.surfaces import CLASS_ID, CLASS_NAMES, CLASSES
 
@@ -69,6 +69,7 @@ __all__ = [
     "Instances",
     "Mesh",
     "Raycaster",
+    "ScanSetup",
     "SimulatedSequence",
     "StreetGrid",
     "Terrain",

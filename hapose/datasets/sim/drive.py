@@ -23,13 +23,16 @@ from hapose.datasets.kitti import parse_sequences
 from hapose.datasets.sim.kitti_files import write_calib, write_poses, write_times
 from hapose.datasets.sim.meshes import plan_chunks, scene_mesh
 from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, Trajectory, simulate_trajectory
-from hapose.datasets.sim.sensor import BeamModel, Raycaster, cast_scan
+from hapose.datasets.sim.sensor import BeamModel, Raycaster, ScanSetup, cast_scan
 from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, make_terrain
 from hapose.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 SIM_VERSION = 1  # bump when the same arguments no longer give the same bytes
+# The generator every simulate/XX.json has named since the first version; it stays (the module
+# moved to hapose.datasets.sim) so that the same arguments keep giving the same bytes.
+_GENERATOR = "hapose.datasets.simulate"
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,7 @@ def sequence_seed(seed: int, name: str) -> np.random.SeedSequence:
 
 
 def _child(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
+    """The generator of ``ss``'s child ``key``: 0 streets, 1 ground, 2 route, (3, i, j) block, (4, k) scan k."""
     return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=ss.spawn_key + key))
 
 
@@ -84,7 +88,7 @@ def sequence_trajectory(seed: int, name: str, num_frames: int) -> tuple[StreetGr
     return grid, terrain, traj
 
 
-def check_simulate_args(out_root: Path, names: list[str], num_frames: int, seed: int, overwrite: bool) -> None:
+def check_simulate_args(out_root: Path, names: list[str], *, num_frames: int, seed: int, overwrite: bool) -> None:
     """Refuse bad arguments before any work starts.
 
     Raises:
@@ -110,14 +114,14 @@ def check_simulate_args(out_root: Path, names: list[str], num_frames: int, seed:
 def simulate_sequence(
     out_root: Path,
     name: str,
+    *,
     num_frames: int,
     seed: int = 0,
-    *,
     beams: BeamModel | None = None,
     overwrite: bool = False,
     on_scan: Callable[[int], None] | None = None,
 ) -> SimulatedSequence:
-    """Simulate and write one sequence (see :func:`simulate_drive`)."""
+    """Simulate and write one sequence (see :func:`simulate_drive`; arguments are not checked here)."""
     import open3d as o3d
 
     beams = beams or BeamModel()
@@ -147,19 +151,19 @@ def simulate_sequence(
         for start, stop in plan_chunks(positions):
             t1 = time.perf_counter()
             lo, hi = positions[start:stop, :2].min(0) - margin, positions[start:stop, :2].max(0) + margin
-            mesh = scene_mesh(grid, terrain, (lo[0], hi[0], lo[1], hi[1]), ss, cache)
-            caster = Raycaster(mesh)
+            mesh = scene_mesh(grid, terrain, (lo[0], hi[0], lo[1], hi[1]), ss, cache=cache)
+            setup = ScanSetup(Raycaster(mesh), beams, rays)
             ntri += mesh.triangles.shape[0]
             t2 = time.perf_counter()
             scene_s += t2 - t1
             for k in range(start, stop):
-                pts = cast_scan(caster, traj.T_world_velo[k], beams, _child(ss, 4, k), rays)
+                pts = cast_scan(setup, traj.T_world_velo[k], _child(ss, 4, k))
                 pts.tofile(partial / "velodyne" / f"{k:06d}.bin")
                 counts[k] = pts.shape[0]
                 if on_scan is not None:
                     on_scan(1)
             cast_s += time.perf_counter() - t2
-            del caster
+            del setup
     finally:
         o3d.utility.set_max_threads(threads)
 
@@ -168,7 +172,7 @@ def simulate_sequence(
     info_dir = out_root / "simulate"
     info_dir.mkdir(exist_ok=True)
     info = {
-        "generator": "hapose.datasets.simulate",
+        "generator": _GENERATOR,
         "sim_version": SIM_VERSION,
         "sequence": name,
         "seed": int(seed),
@@ -231,7 +235,7 @@ def simulate_drive(
     """
     out_root = Path(out_root).expanduser()
     names = parse_sequences(sequences) if isinstance(sequences, str) else [f"{int(n):02d}" for n in sequences]
-    check_simulate_args(out_root, names or [], num_frames, seed, overwrite)
+    check_simulate_args(out_root, names or [], num_frames=num_frames, seed=seed, overwrite=overwrite)
     out_root.mkdir(parents=True, exist_ok=True)
 
     bar = None
@@ -248,7 +252,9 @@ def simulate_drive(
     try:
         for name in names:
             results.append(
-                simulate_sequence(out_root, name, num_frames, seed, beams=beams, overwrite=overwrite, on_scan=on_scan)
+                simulate_sequence(
+                    out_root, name, num_frames=num_frames, seed=seed, beams=beams, overwrite=overwrite, on_scan=on_scan
+                )
             )
             logger.info("sequence %s: %d scans, %.0f m", name, num_frames, results[-1].length_m)
     finally:

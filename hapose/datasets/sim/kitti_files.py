@@ -50,7 +50,7 @@ T_CAM0_VELO = _orthonormal_tr()
 
 
 def write_calib(path: Path, T_cam0_velo: np.ndarray = T_CAM0_VELO) -> None:
-    """``calib.txt``: P0-P3 as KITTI's sequences 04-12 and ``Tr`` (full float64 precision)."""
+    """``calib.txt``: P0-P3 as KITTI's sequences 04-12 and ``Tr`` (``(4, 4)``, full float64 precision)."""
     lines = [f"{k}: {v}" for k, v in _P_ROWS.items()]
     lines.append("Tr: " + " ".join(f"{x:.17e}" for x in np.asarray(T_cam0_velo)[:3, :].ravel()))
     path.write_text("\n".join(lines) + "\n")
@@ -66,6 +66,7 @@ def write_poses(path: Path, poses_velo: np.ndarray, T_cam0_velo: np.ndarray = T_
 
     Args:
         poses_velo: ``(F, 4, 4)`` LiDAR poses relative to the first (``poses_velo[0] = I``).
+        T_cam0_velo: ``(4, 4)`` ``Tr``.
     """
     P = T_cam0_velo @ poses_velo @ inverse(T_cam0_velo)
     P[0] = np.eye(4)

@@ -1,4 +1,8 @@
-"""Triangle meshes of the scene: the ground as a height field, the objects from unit templates."""
+"""Triangle meshes of the scene: the ground as a height field, the objects from unit templates.
+
+Mesh vertices are in a local frame: world minus the mesh's ``origin``, so that float32 ray
+casting keeps centimetres.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,9 @@ import numpy as np
 from hapose.datasets.sim.scene import BOX, CYLINDER, SPHERE, populate_blocks
 from hapose.datasets.sim.streets import StreetGrid, Terrain
 from hapose.datasets.sim.surfaces import BASE_REFLECTANCE, CLASS_ID
+
+BBox = tuple[float, float, float, float]
+"""``(xmin, xmax, ymin, ymax)`` world metres."""
 
 
 def _templates() -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -75,7 +82,8 @@ class Mesh:
 
 
 def instances_mesh(inst: dict[str, np.ndarray], origin: np.ndarray) -> Mesh:
-    """Instantiate the templates: ``(N,)`` objects -> one :class:`Mesh` in the frame at ``origin``."""
+    """Instantiate the templates: ``(N,)`` objects (``Instances.arrays()``) -> one :class:`Mesh` in
+    the frame at world ``origin (3,)``."""
     Vs, Fs, Cs, Rs = [], [], [], []
     offset = 0
     for kind, (tv, tf) in _TEMPLATES.items():
@@ -101,7 +109,9 @@ def instances_mesh(inst: dict[str, np.ndarray], origin: np.ndarray) -> Mesh:
     return Mesh(np.concatenate(Vs), np.concatenate(Fs), np.concatenate(Cs), np.concatenate(Rs), origin)
 
 
-def ground_mesh(grid: StreetGrid, terrain: Terrain, bbox: tuple[float, float, float, float], origin: np.ndarray, spacing: float = 4.0) -> Mesh:
+def ground_mesh(
+    grid: StreetGrid, terrain: Terrain, bbox: BBox, origin: np.ndarray, *, spacing: float = 4.0
+) -> Mesh:
     """Road, kerbs, sidewalks and the ground between, as a height field over ``bbox``.
 
     A rectilinear grid whose lines include every kerb (doubled 2 cm apart, so the 15 cm kerb step
@@ -110,6 +120,8 @@ def ground_mesh(grid: StreetGrid, terrain: Terrain, bbox: tuple[float, float, fl
 
     Args:
         bbox: ``(xmin, xmax, ymin, ymax)`` world metres.
+        origin: ``(3,)`` world position of the mesh frame's origin.
+        spacing: grid line spacing (m) away from the streets' edges.
     """
     kerb_h, eps = 0.15, 0.02
     xmin, xmax, ymin, ymax = bbox
@@ -153,17 +165,28 @@ def ground_mesh(grid: StreetGrid, terrain: Terrain, bbox: tuple[float, float, fl
     return Mesh(V, F, cls, BASE_REFLECTANCE[cls], origin)
 
 
-def _blocks_in(grid: StreetGrid, bbox) -> list[tuple[int, int]]:
+def _blocks_in(grid: StreetGrid, bbox: BBox) -> list[tuple[int, int]]:
+    """Blocks ``(i, j)`` that overlap ``bbox``."""
     xmin, xmax, ymin, ymax = bbox
     bi = [i for i in range(grid.xs.size - 1) if grid.xs[i + 1] >= xmin and grid.xs[i] <= xmax]
     bj = [j for j in range(grid.ys.size - 1) if grid.ys[j + 1] >= ymin and grid.ys[j] <= ymax]
     return [(i, j) for i in bi for j in bj]
 
 
-def scene_mesh(grid: StreetGrid, terrain: Terrain, bbox, seed_seq: np.random.SeedSequence, cache: dict | None = None) -> Mesh:
+def scene_mesh(
+    grid: StreetGrid,
+    terrain: Terrain,
+    bbox: BBox,
+    seed_seq: np.random.SeedSequence,
+    *,
+    cache: dict[tuple[int, int], dict[str, np.ndarray]] | None = None,
+) -> Mesh:
     """Ground plus every block object over ``bbox`` (world ``xmin, xmax, ymin, ymax``), one mesh.
 
+    The mesh's origin is the centre of ``bbox`` on the ground, rounded to whole metres.
+
     Args:
+        seed_seq: the sequence's root (see :func:`populate_blocks`).
         cache: block ``(i, j)`` -> its instance arrays, shared between stretches of one drive.
     """
     cache = {} if cache is None else cache

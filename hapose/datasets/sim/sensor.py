@@ -103,7 +103,7 @@ class Raycaster:
         self.scene.cast_rays(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, -1]], dtype=np.float32)))
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Cast rays given in world coordinates.
+        """Cast rays given in world coordinates, ``(R, 3)`` origins and unit directions.
 
         Returns:
             ``t (R,)`` float64 distance (inf for no hit), ``tri (R,)`` int64 triangle id (-1 none),
@@ -119,23 +119,35 @@ class Raycaster:
         return t, tri, ans["primitive_normals"].numpy().astype(np.float64)
 
 
-def cast_scan(
-    raycaster: Raycaster,
-    T_world_velo: np.ndarray,
-    beams: BeamModel,
-    rng: np.random.Generator,
-    rays_velo: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
+@dataclass(frozen=True)
+class ScanSetup:
+    """What stays fixed while the scans of one stretch of route are cast.
+
+    Attributes:
+        raycaster: the stretch's scene.
+        beams: the LiDAR model.
+        rays_velo: ``beams.rays()``, computed once: ``(R, 3)`` origins and ``(R, 3)`` unit
+            directions in the LiDAR frame.
+    """
+
+    raycaster: Raycaster
+    beams: BeamModel
+    rays_velo: tuple[np.ndarray, np.ndarray]
+
+
+def cast_scan(setup: ScanSetup, T_world_velo: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One revolution of the beam model from a single pose (no motion distortion).
 
     Args:
+        setup: the scene, beam model and rays.
         T_world_velo: ``(4, 4)`` the LiDAR pose in the scene's world frame.
-        rays_velo: precomputed ``beams.rays()``, ``(R, 3)`` origins and directions.
+        rng: this scan's stream; three ``(R,)`` draws whatever the rays hit.
 
     Returns:
         ``(N, 4)`` float32 x, y, z in the LiDAR frame (m) and reflectance in [0, 1].
     """
-    o_velo, d_velo = beams.rays() if rays_velo is None else rays_velo
+    raycaster, beams = setup.raycaster, setup.beams
+    o_velo, d_velo = setup.rays_velo
     n = d_velo.shape[0]
     R, p = T_world_velo[:3, :3], T_world_velo[:3, 3]
     d_world = d_velo @ R.T
