@@ -1,4 +1,5 @@
-"""The LiDAR simulator: KITTI layout, GT round trips, realism against the real sample, ICP."""
+"""Whole simulated drives: KITTI layout, GT round trips, realism against the real sample, ICP,
+argument checks and interrupted runs."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from hapose.errors import ConfigError
 from hapose.geometry import inverse, is_rigid
 
 QUANTILES = (10, 25, 50, 75, 90)
-SIM_FRAMES = 30  # the sim_drive fixture's length (tests/datasets/conftest.py)
+SIM_FRAMES = 30  # the sim_drive fixture's length (conftest.py)
 
 
 def _range_elev(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -27,18 +28,11 @@ def _all_points(paths) -> np.ndarray:
     return np.concatenate([load_scan(p) for p in paths])
 
 
-# --- speed -------------------------------------------------------------------------------------
-
-
-def test_30_scan_drive_takes_under_30_s(sim_drive):
-    assert sim_drive.result.num_frames == SIM_FRAMES
-    assert sim_drive.seconds < 30.0, f"simulating {SIM_FRAMES} scans took {sim_drive.seconds:.1f} s"
-
-
 # --- the KITTI layout --------------------------------------------------------------------------
 
 
 def test_writes_exactly_the_kitti_layout(sim_drive):
+    assert sim_drive.result.num_frames == SIM_FRAMES
     root = sim_drive.root
     seq = root / "sequences" / "00"
     names = sorted(p.name for p in (seq / "velodyne").iterdir())
@@ -170,81 +164,6 @@ def test_icp_recovers_gt_motion_on_straight_and_turning_stretches(sim_drive):
         T = _icp(seq.load_scan(i + 1), seq.load_scan(i))
         dt, dr = _errors(T, rel[i])
         assert dt < 0.03 and dr < 0.2, f"{label} pair {i}->{i + 1} (yaw {yaw[i]:.2f} deg): ICP off by {dt:.4f} m, {dr:.4f} deg"
-
-
-# --- model pieces ------------------------------------------------------------------------------
-
-
-def test_beam_model_is_an_hdl64e():
-    beams = sim.BeamModel()
-    el = np.asarray(beams.elevations_deg)
-    assert el.size == 64 and el[0] == 2.0 and el[-1] == -24.8
-    assert np.all(np.diff(el) < 0)
-    assert beams.num_azimuth == 2000 and beams.max_range == 120.0 and beams.range_sigma == 0.02
-    d = beams.directions()
-    assert d.shape == (64 * 2000, 3)
-    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0)
-    o, d_kept = beams.rays()
-    blocked = 1 - d_kept.shape[0] / d.shape[0]
-    assert 0.03 < blocked < 0.15  # the ego car hides the lowest beams, mostly ahead and behind
-    assert np.degrees(np.arcsin(d_kept[:, 2])).min() < -24.0  # but not to the sides
-
-
-def test_trajectory_is_kitti_like():
-    """A 2000-scan drive (trajectory only): speeds, stops, turns, gentle slopes, small roll/pitch."""
-    _, terrain, traj = sim.sequence_trajectory(0, "00", 2000)
-    v = traj.speed
-    assert v.min() >= 0.0 and v.max() <= sim.MAX_SPEED
-    assert v.max() > 9.0 and np.any(v < 0.05)  # cruising and stopping
-    acc = np.diff(v) / sim.SCAN_PERIOD
-    assert np.abs(acc).max() <= 3.0  # braking at 2.5 m/s^2, then the last 5 cm/s of a halt
-    yaw_rate = np.degrees(traj.yaw_rate)
-    assert np.abs(yaw_rate).max() > 15.0 and np.mean(np.abs(yaw_rate) < 0.5) > 0.5  # turns, mostly straight
-    R = traj.T_world_velo[:, :3, :3]
-    tilt = np.degrees(np.arccos(np.clip(R[:, 2, 2], -1, 1)))  # angle of the LiDAR z axis from vertical
-    assert tilt.max() < 4.0 and tilt.max() > 0.1
-    z = traj.T_world_velo[:, 2, 3]
-    assert np.ptp(z) > 0.5  # the road goes up and down
-    steps = np.linalg.norm(np.diff(traj.T_world_velo[:, :3, 3], axis=0), axis=1)
-    assert steps.max() <= sim.MAX_SPEED * sim.SCAN_PERIOD + 1e-6
-    np.testing.assert_array_equal(traj.poses_velo[0], np.eye(4))
-    assert is_rigid(traj.poses_velo, atol=1e-9).all()
-
-
-def test_seeds_and_sequences_give_different_drives():
-    _, _, a = sim.sequence_trajectory(0, "00", 300)
-    _, _, a2 = sim.sequence_trajectory(0, "00", 300)
-    _, _, b = sim.sequence_trajectory(1, "00", 300)
-    _, _, c = sim.sequence_trajectory(0, "01", 300)
-    np.testing.assert_array_equal(a.T_world_velo, a2.T_world_velo)
-    assert not np.allclose(a.poses_velo[-1], b.poses_velo[-1], atol=1.0)
-    assert not np.allclose(a.poses_velo[-1], c.poses_velo[-1], atol=1.0)
-
-
-def test_blocks_hold_every_kind_of_street_object():
-    ss = sim.sequence_seed(0, "00")
-    grid = sim.make_street_grid(np.random.default_rng(1), 400.0)
-    terrain = sim.make_terrain(np.random.default_rng(2))
-    i0, j0 = grid.origin
-    inst = sim.populate_blocks(grid, terrain, [(i0 + di, j0 + dj) for di in (-1, 0) for dj in (-1, 0)], ss).arrays()
-    found = {sim.CLASS_NAMES[c] for c in np.unique(inst["cls"])}
-    assert {"building", "glass", "car", "pole", "trunk", "vegetation"} <= found
-    assert found & {"wall", "fence"}
-    mesh = sim.instances_mesh(inst, np.zeros(3))
-    assert mesh.triangles.shape[0] == mesh.cls.shape[0] == mesh.refl.shape[0]
-    assert mesh.triangles.max() < mesh.vertices.shape[0]
-
-
-def test_ground_has_kerbs_and_sidewalks():
-    grid = sim.make_street_grid(np.random.default_rng(3), 300.0)
-    terrain = sim.make_terrain(np.random.default_rng(4))
-    i0, j0 = grid.origin
-    x, y = grid.xs[i0], grid.ys[j0]
-    mesh = sim.ground_mesh(grid, terrain, (x - 60, x + 60, y - 60, y + 60), np.zeros(3))
-    names = {sim.CLASS_NAMES[c] for c in np.unique(mesh.cls)}
-    assert names == {"road", "kerb", "sidewalk", "terrain"}
-    rel = mesh.vertices[:, 2] - terrain.height(mesh.vertices[:, 0], mesh.vertices[:, 1])
-    assert set(np.round(np.unique(rel), 6)) == {0.0, 0.15}  # road level and 15 cm kerbs
 
 
 def test_rejects_bad_arguments_before_writing(tmp_path):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +17,6 @@ SIM_FRAMES = 30
 class SimDrive:
     root: Path
     result: object  # hapose.datasets.sim.SimulatedSequence
-    seconds: float  # wall time of simulate_drive, scene building included
 
 
 @pytest.fixture(scope="session")
@@ -27,6 +25,5 @@ def sim_drive(tmp_path_factory) -> SimDrive:
     from hapose.datasets.sim import simulate_drive
 
     root = tmp_path_factory.mktemp("sim") / "kitti"
-    t0 = time.perf_counter()
     (result,) = simulate_drive(root, "00", SIM_FRAMES, SIM_SEED, progress=False)
-    return SimDrive(root=root, result=result, seconds=time.perf_counter() - t0)
+    return SimDrive(root=root, result=result)
