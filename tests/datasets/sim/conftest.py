@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,16 +16,14 @@ SIM_FRAMES = 30
 @dataclass(frozen=True)
 class SimDrive:
     root: Path
-    result: object  # hapose.datasets.simulate.SimulatedSequence
-    seconds: float  # wall time of simulate_drive, scene building included
+    result: object  # hapose.datasets.sim.SimulatedSequence
 
 
 @pytest.fixture(scope="session")
 def sim_drive(tmp_path_factory) -> SimDrive:
     """A 30-scan simulated KITTI drive (sequence 00, seed 28) written once per session."""
-    from hapose.datasets.simulate import simulate_drive
+    from hapose.datasets.sim import simulate_drive
 
     root = tmp_path_factory.mktemp("sim") / "kitti"
-    t0 = time.perf_counter()
     (result,) = simulate_drive(root, "00", SIM_FRAMES, SIM_SEED, progress=False)
-    return SimDrive(root=root, result=result, seconds=time.perf_counter() - t0)
+    return SimDrive(root=root, result=result)
