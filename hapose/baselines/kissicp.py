@@ -22,6 +22,7 @@ from pydantic import Field
 
 from hapose.baselines.base import BaselineResult, ScanSource
 from hapose.config import StrictModel
+from hapose.geometry import relative_to_first
 from hapose.trajectories.stitch import window_starts
 
 
@@ -128,7 +129,7 @@ class KissICPBaseline:
             xyz, times = self.frame_input(source.load_scan(i))
             odometry.register_frame(xyz, times)
             poses[i] = odometry.last_pose
-        poses = np.linalg.inv(poses[0]) @ poses
+        poses = relative_to_first(poses)
         poses[0] = np.eye(4)
         seconds = time.perf_counter() - t0
         w = min(self.config.window, F)

@@ -32,6 +32,7 @@ from pydantic import Field
 
 from hapose.baselines.base import BaselineResult, ScanSource
 from hapose.config import StrictModel
+from hapose.geometry import relative_to_first
 from hapose.trajectories.stitch import stitch_chain, window_starts
 
 logger = logging.getLogger(__name__)
@@ -208,8 +209,7 @@ def optimize_pose_graph(graph, config: MultiwayConfig) -> tuple[np.ndarray, int]
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(),
                                 reg.GlobalOptimizationConvergenceCriteria(), option)
-    T = np.stack([np.asarray(n.pose, dtype=np.float64) for n in graph.nodes])
-    return np.linalg.inv(T[0]) @ T, len(graph.edges)
+    return relative_to_first(np.stack([np.asarray(n.pose) for n in graph.nodes])), len(graph.edges)
 
 
 def register_window(clouds: list[PreparedCloud], config: MultiwayConfig) -> WindowRegistration:
