@@ -6,7 +6,7 @@ DEMO ?= demo
 DEMO_STEPS ?= 200
 HAPOSE := $(VENV)/bin/hapose
 
-.PHONY: setup demo test bench clean-demo
+.PHONY: setup demo test lint bench clean-demo
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	VENV=$(VENV) bash scripts/setup.sh
@@ -26,7 +26,11 @@ demo: $(STAMP)
 	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/run/checkpoints/last.pt $(DEMO)/pred --sequences 02
 	$(HAPOSE) evaluate $(DEMO)/kitti $(DEMO)/pred --protocol all --json $(DEMO)/eval.json --plots $(DEMO)/plots
 
-test: $(STAMP)
+# The linter first (configured in pyproject.toml), then the suite.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint
 	$(PY) -m pytest -q --durations=15
 
 bench: $(STAMP)

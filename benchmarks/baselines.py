@@ -73,7 +73,9 @@ def main() -> None:
     ap.add_argument("--voxel", type=float, default=0.05, help="the seed paper's open3d-multiway voxel (m)")
     ap.add_argument("--tuned-voxels", type=float, nargs="*", default=[0.1, 0.2, 0.3, 0.5, 1.0])
     ap.add_argument("--workers", type=int, default=None, help="open3d-multiway processes (default all cores)")
-    ap.add_argument("--include", type=Path, nargs="*", default=[], help="more `hapose evaluate --json` files for the table")
+    ap.add_argument(
+        "--include", type=Path, nargs="*", default=[], help="more `hapose evaluate --json` files for the table"
+    )
     ap.add_argument("--work", type=Path, help="keep every output here")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument("--quiet", action="store_true")
@@ -90,13 +92,20 @@ def main() -> None:
     paper = run_one("open3d-multiway", args.kitti, work / f"multiway-{args.voxel:g}", args, voxel_size=args.voxel)
     sweep = {}
     for v in args.tuned_voxels:
-        sweep[v] = paper if v == args.voxel else run_one(
-            "open3d-multiway", args.kitti, work / f"multiway-{v:g}", args, voxel_size=v)
+        sweep[v] = (
+            paper
+            if v == args.voxel
+            else run_one("open3d-multiway", args.kitti, work / f"multiway-{v:g}", args, voxel_size=v)
+        )
     candidates = {args.voxel: paper, **sweep}
     tuned_voxel = min(candidates, key=lambda v: (candidates[v]["t_m"], candidates[v]["r_rad"]))
     tuned = candidates[tuned_voxel]
-    figures.update(kiss_icp=kiss, open3d_multiway_paper=paper, tuned_voxel=tuned_voxel,
-                   open3d_multiway_sweep={f"{v:g}": f for v, f in sweep.items()})
+    figures.update(
+        kiss_icp=kiss,
+        open3d_multiway_paper=paper,
+        tuned_voxel=tuned_voxel,
+        open3d_multiway_sweep={f"{v:g}": f for v, f in sweep.items()},
+    )
 
     rows = [(kiss, "kiss-icp"), (paper, f"open3d-multiway (voxel {args.voxel:g} m, paper)")]
     if tuned is not paper:
@@ -107,8 +116,7 @@ def main() -> None:
 
     if "07" in kiss["sequences"]:
         png = work / "render_07_0-9.png"
-        r = run_render(args.kitti, "07", 0, png, window=args.window,
-                       poses=[f"{n}={f['est_dir']}" for f, n in rows])
+        r = run_render(args.kitti, "07", 0, png, window=args.window, poses=[f"{n}={f['est_dir']}" for f, n in rows])
         figures["render"] = str(png)
         figures["render_window_ape"] = {k: list(v) for k, v in r.window_ape.items()}
 

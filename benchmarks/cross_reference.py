@@ -7,8 +7,8 @@ For random consecutive scan pairs (k - 1, k) of each sequence (default 08, 28) i
 (R = 256, 1,024, 4,096 and all of them), and solves one linearised point-to-plane step for the
 translation alone, ``t = (sum n n^T)^-1 sum n (n . (q - p))`` over the pairs closer than 2 m along
 the normal. It prints the median error of that ``t`` against the GT step and the median GT step
-(the error of answering zero): what the ``cpu`` preset's cross-scan edges (``extensions.cross_scan.reference_points``) can
-read from the previous scan, before any learning.
+(the error of answering zero): what the ``cpu`` preset's cross-scan edges (``extensions.cross_scan.reference_points``)
+can read from the previous scan, before any learning.
 """
 
 from __future__ import annotations
@@ -42,8 +42,10 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=30)
     args = ap.parse_args()
     store = PoseStore(args.store)
-    print(f"one point-to-plane translation step, {args.queries} points of scan k against R of scan k - 1 "
-          f"(median over {args.pairs} pairs)")
+    print(
+        f"one point-to-plane translation step, {args.queries} points of scan k against R of scan k - 1 "
+        f"(median over {args.pairs} pairs)"
+    )
     for name in args.sequences.split(","):
         seq = store.sequence(name)
         t_steps = consecutive_relative(seq.poses_velo)[:, :3, 3]  # entry i - 1: scan i in scan i - 1's frame

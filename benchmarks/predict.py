@@ -38,9 +38,9 @@ def main() -> None:
 
     from hapose.datasets.sim import simulate_drive
     from hapose.eval.evaluation import evaluate_sequence
-    from hapose.pipelines.evaluate import run_evaluate
     from hapose.model import ScanSampler, load_model, read_checkpoint
     from hapose.model.checkpoint import model_config
+    from hapose.pipelines.evaluate import run_evaluate
     from hapose.pipelines.predict import predict_windows, read_sampled_scans, run_predict
     from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess import load_preprocess_config
@@ -59,7 +59,7 @@ def main() -> None:
     t_pre = time.perf_counter() - t
 
     pred_times = []
-    for rep in range(args.repeats):
+    for _ in range(args.repeats):
         t = time.perf_counter()
         rep_out = run_predict(store, args.checkpoint, work / "pred", sequences=[seq], progress=False)
         pred_times.append(time.perf_counter() - t)
@@ -99,15 +99,33 @@ def main() -> None:
     print(f"  simulate {t_sim:.1f} s | preprocess {t_pre:.1f} s | predict {t_pred:.1f} s "
           f"(median of {args.repeats}, {n / t_pred:.1f} scans/s) | evaluate {t_eval:.1f} s")
     print(f"  end to end preprocess + predict + evaluate: {t_pre + t_pred + t_eval:.1f} s")
-    print(f"  {'W':>3}{'S':>4} {'stitch':<7}{'windows':>8}{'t_rel %':>9}{'r_rel':>8}{'APE m':>8}{'end %':>8}{'infer s':>9}{'stitch s':>9}")
+    print(
+        f"  {'W':>3}{'S':>4} {'stitch':<7}{'windows':>8}{'t_rel %':>9}{'r_rel':>8}{'APE m':>8}"
+        f"{'end %':>8}{'infer s':>9}{'stitch s':>9}"
+    )
     for r in rows:
         fmt = lambda v, f: (f % v) if v is not None else "-"  # noqa: E731
-        print(f"  {r['window']:>3}{r['stride']:>4} {r['stitch']:<7}{r['windows']:>8}{fmt(r['t_rel_percent'], '%9.2f')}"
-              f"{fmt(r['r_rel_deg_per_100m'], '%8.3f')}{r['ape_anchored_t_rmse']:>8.2f}{r['end_error_percent']:>8.2f}"
-              f"{r['inference_s']:>9.2f}{r['stitch_s']:>9.2f}")
+        print(
+            f"  {r['window']:>3}{r['stride']:>4} {r['stitch']:<7}{r['windows']:>8}{fmt(r['t_rel_percent'], '%9.2f')}"
+            f"{fmt(r['r_rel_deg_per_100m'], '%8.3f')}{r['ape_anchored_t_rmse']:>8.2f}{r['end_error_percent']:>8.2f}"
+            f"{r['inference_s']:>9.2f}{r['stitch_s']:>9.2f}"
+        )
     if args.json:
-        args.json.write_text(json.dumps({"scans": n, "path_m": path_length, "simulate_s": t_sim, "preprocess_s": t_pre,
-                                         "predict_s": t_pred, "evaluate_s": t_eval, "scans_per_s": n / t_pred, "grid": rows}, indent=2))
+        args.json.write_text(
+            json.dumps(
+                {
+                    "scans": n,
+                    "path_m": path_length,
+                    "simulate_s": t_sim,
+                    "preprocess_s": t_pre,
+                    "predict_s": t_pred,
+                    "evaluate_s": t_eval,
+                    "scans_per_s": n / t_pred,
+                    "grid": rows,
+                },
+                indent=2,
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -70,7 +70,11 @@ def dir_size(path: Path) -> int:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kitti", type=Path, default=Path(os.environ.get("HAPOSE_KITTI_SAMPLE", Path(__file__).resolve().parents[1] / "../shared/kitti")))
+    ap.add_argument(
+        "--kitti",
+        type=Path,
+        default=Path(os.environ.get("HAPOSE_KITTI_SAMPLE", Path(__file__).resolve().parents[1] / "../shared/kitti")),
+    )
     ap.add_argument("--config", default="paper")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", type=Path, help="also write the figures here")
@@ -102,7 +106,9 @@ def main() -> None:
         # Warm-up: the first Open3D calls in a process pay one-off initialisation.
         compute_only([seqs[0]], cfg)
         for w, client in clients.items():
-            run_preprocess(args.kitti, work / f"warm{w}", config=cfg, sequences=names[:1], client=client, progress=False)
+            run_preprocess(
+                args.kitti, work / f"warm{w}", config=cfg, sequences=names[:1], client=client, progress=False
+            )
         for rep in range(args.repeats):
             out = work / f"npy{rep}"
             out.mkdir()
@@ -163,9 +169,16 @@ def main() -> None:
     print(f"  2 workers vs 1: {speedup:.2f}x   (target >= 1.8x)")
     print(f"  dask + zarr overhead, 1 worker vs compute alone: {overhead * 100:+.1f} %   (target <= 15 %)")
     print(f"  2 workers vs the serial pykitti + np.save loop: {figures['speedup_2_workers_vs_baseline']:.2f}x")
-    print(f"  store {store_bytes / 2**20:.1f} MiB vs raw .bin {raw_bytes / 2**20:.1f} MiB ({figures['store_vs_raw']:.2f}x)")
-    print(f"  extrapolated KITTI 00-10 ({KITTI_00_10_SCANS} scans) on 16 cores: {figures['extrapolated_kitti_00_10_16_cores_minutes']:.1f} min "
-          f"(compute {compute_per_scan * 1000:.0f} ms/scan, +{overhead * 100:.0f} % overhead, {efficiency * 100:.0f} % parallel efficiency)")
+    print(
+        f"  store {store_bytes / 2**20:.1f} MiB vs raw .bin "
+        f"{raw_bytes / 2**20:.1f} MiB ({figures['store_vs_raw']:.2f}x)"
+    )
+    print(
+        f"  extrapolated KITTI 00-10 ({KITTI_00_10_SCANS} scans) on 16 cores: "
+        f"{figures['extrapolated_kitti_00_10_16_cores_minutes']:.1f} min "
+        f"(compute {compute_per_scan * 1000:.0f} ms/scan, +{overhead * 100:.0f} % overhead, "
+        f"{efficiency * 100:.0f} % parallel efficiency)"
+    )
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
 

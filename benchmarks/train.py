@@ -28,29 +28,47 @@ from pathlib import Path
 
 def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
     import torch
+    import yaml
 
     from hapose.pipelines.train import load_run_config, run_train
-
-    import yaml
 
     name, _, variant = preset.partition(":")
     extra = yaml.safe_load(Path(variant).read_text()) if variant else {}
     bench = {"steps": steps, "log_every": 1, "val_every": 10**9, "checkpoint_every": 10**9, "num_workers": 1,
              "device": device}
-    cfg = load_run_config(name, overrides={"model": extra.get("model", {}), "train": {**extra.get("train", {}), **bench}})
+    cfg = load_run_config(
+        name, overrides={"model": extra.get("model", {}), "train": {**extra.get("train", {}), **bench}}
+    )
     run = Path(tempfile.mkdtemp(prefix=f"hapose-train-{name}-"))
     if device == "cuda":
         torch.cuda.reset_peak_memory_stats()
     run_train(store, run, cfg, progress=False)
     rates = [json.loads(line)["windows_per_s"] for line in (run / "metrics.jsonl").read_text().splitlines()]
-    peak = torch.cuda.max_memory_allocated() if device == "cuda" else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    Path(out).write_text(json.dumps({
-        "preset": preset, "device": device, "batch_size": cfg.train.batch_size, "window": cfg.model.window,
-        "num_points": cfg.model.sampling.num_points, "reference_points": cfg.model.reference_points, "steps": steps,
-        "windows_per_s": statistics.median(rates[2:] or rates),
-        "seconds_per_step": cfg.train.batch_size / statistics.median(rates[2:] or rates), "peak_bytes": peak,
-        "parameters": sum(p.numel() for p in __import__("hapose.model", fromlist=["HAPoseNet"]).HAPoseNet(cfg.model).parameters()),
-    }))
+    peak = (
+        torch.cuda.max_memory_allocated()
+        if device == "cuda"
+        else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    )
+    Path(out).write_text(
+        json.dumps(
+            {
+                "preset": preset,
+                "device": device,
+                "batch_size": cfg.train.batch_size,
+                "window": cfg.model.window,
+                "num_points": cfg.model.sampling.num_points,
+                "reference_points": cfg.model.reference_points,
+                "steps": steps,
+                "windows_per_s": statistics.median(rates[2:] or rates),
+                "seconds_per_step": cfg.train.batch_size / statistics.median(rates[2:] or rates),
+                "peak_bytes": peak,
+                "parameters": sum(
+                    p.numel()
+                    for p in __import__("hapose.model", fromlist=["HAPoseNet"]).HAPoseNet(cfg.model).parameters()
+                ),
+            }
+        )
+    )
 
 
 def main() -> None:
@@ -59,7 +77,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--store")
-    ap.add_argument("--kitti", default=os.environ.get("HAPOSE_KITTI_SAMPLE", str(Path(__file__).resolve().parents[1] / "../shared/kitti")))
+    ap.add_argument(
+        "--kitti",
+        default=os.environ.get("HAPOSE_KITTI_SAMPLE", str(Path(__file__).resolve().parents[1] / "../shared/kitti")),
+    )
     ap.add_argument("--json", type=Path)
     ap.add_argument("--_worker", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -71,20 +92,55 @@ def main() -> None:
         # In a process of its own: preprocessing in this one left it busy enough to halve the
         # training rate measured afterwards (5.5 against 11.0 windows/s on the same data).
         store = str(Path(tempfile.mkdtemp(prefix="hapose-bench-store-")) / "store.zarr")
-        subprocess.run([sys.executable, "-m", "hapose.cli.app", "preprocess", args.kitti, store, "--config", "fast",
-                        "--workers", "2", "--quiet"], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "hapose.cli.app",
+                "preprocess",
+                args.kitti,
+                store,
+                "--config",
+                "fast",
+                "--workers",
+                "2",
+                "--quiet",
+            ],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
     results = []
     for preset in args.presets:
         out = tempfile.mktemp(suffix=".json")
-        subprocess.run([sys.executable, __file__, "--store", store, "--steps", str(args.steps), "--device", args.device,
-                        "--_worker", preset, out], check=True)
+        subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--store",
+                store,
+                "--steps",
+                str(args.steps),
+                "--device",
+                args.device,
+                "--_worker",
+                preset,
+                out,
+            ],
+            check=True,
+        )
         results.append(json.loads(Path(out).read_text()))
     print(f"training benchmark on {args.device}, {args.steps} steps per preset (median after 2 warm-up steps)")
     width = max(7, *(len(r["preset"]) + 1 for r in results))
-    print(f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'R':>6}{'params':>10}{'windows/s':>11}{'s/step':>8}{'peak mem':>11}")
+    print(
+        f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'R':>6}{'params':>10}"
+        f"{'windows/s':>11}{'s/step':>8}{'peak mem':>11}"
+    )
     for r in results:
-        print(f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}{r['reference_points']:>6}{r['parameters']:>10,}"
-              f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{r['peak_bytes'] / 2**30:>9.2f} GiB")
+        print(
+            f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}"
+            f"{r['reference_points']:>6}{r['parameters']:>10,}"
+            f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{r['peak_bytes'] / 2**30:>9.2f} GiB"
+        )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

@@ -20,7 +20,14 @@ val = [e for e in events if e["event"] == "val"]
 train = [e for e in events if e["event"] == "train"]
 print(f"{run}: {train[-1]['step']} steps, {train[-1]['elapsed_s'] / 60:.1f} min; curve -> {out}")
 for e in val:
-    print(f"  step {e['step']:>6}: model {e['ape_t']:.3f} m / {e['ape_r']:.4f} rad | identity {e['identity_ape_t']:.3f} m / "
-          f"{e['identity_ape_r']:.4f} rad | mean motion {e['mean_motion_ape_t']:.3f} m / {e['mean_motion_ape_r']:.4f} rad"
-          + (f" | {e['turning']['windows']} turning windows: {e['turning']['ape_r']:.4f} rad (identity "
-             f"{e['turning']['identity_ape_r']:.4f}), straight {e['straight']['ape_r']:.4f} rad" if (e.get("turning") or {}).get("windows") else ""))
+    print(
+        f"  step {e['step']:>6}: model {e['ape_t']:.3f} m / {e['ape_r']:.4f} rad | "
+        f"identity {e['identity_ape_t']:.3f} m / "
+        f"{e['identity_ape_r']:.4f} rad | mean motion {e['mean_motion_ape_t']:.3f} m / {e['mean_motion_ape_r']:.4f} rad"
+        + (
+            f" | {e['turning']['windows']} turning windows: {e['turning']['ape_r']:.4f} rad (identity "
+            f"{e['turning']['identity_ape_r']:.4f}), straight {e['straight']['ape_r']:.4f} rad"
+            if (e.get("turning") or {}).get("windows")
+            else ""
+        )
+    )

@@ -54,7 +54,7 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
         ds = WindowDataset(location, [name], mcfg, specs=specs, seed=tcfg["seed"])
         in_val = name in val
 
-        def record(p: np.ndarray, g: np.ndarray) -> None:
+        def record(p: np.ndarray, g: np.ndarray, in_val: bool = in_val) -> None:
             true_yaw.append(yaw(g[-1]))
             pred_yaw.append(yaw(p[-1]))
             turning.append(is_turning(g))
@@ -65,7 +65,9 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
         res = validate_windows(model, ds, "cpu", guesses=guesses, on_window=record).to_dict()
         stopped = WindowDataset(location, [name], mcfg, seed=tcfg["seed"],
                                 specs=[WindowSpec(s.sequence, s.start, 0, s.window) for s in specs])
-        validate_windows(model, stopped, "cpu", on_window=lambda p, g: stopped_dist.append(np.linalg.norm(p[-1, :3, 3])))
+        validate_windows(
+            model, stopped, "cpu", on_window=lambda p, g: stopped_dist.append(np.linalg.norm(p[-1, :3, 3]))
+        )
         if in_val:
             for k in range(0, len(stopped), max(1, len(stopped) // 5)):
                 item = stopped[k]
@@ -77,32 +79,44 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
                 with torch.no_grad():
                     shifted.append(model(torch.from_numpy(windows.points), ref)[:, -1, 0, 3].numpy())
         role = "held out" if in_val else "trained on"
-        print(f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
-              f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
-              f"{res['mean_motion_ape_r']:.4f} rad | identity {res['identity_ape_t']:.3f} m / {res['identity_ape_r']:.4f} rad")
+        print(
+            f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "
+            f"{res['ape_t']:.3f} m / {res['ape_r']:.4f} rad | mean motion {res['mean_motion_ape_t']:.3f} m / "
+            f"{res['mean_motion_ape_r']:.4f} rad | identity "
+            f"{res['identity_ape_t']:.3f} m / {res['identity_ape_r']:.4f} rad"
+        )
     t, p, turn, held = np.array(true_yaw), np.array(pred_yaw), np.array(turning, dtype=bool), np.array(held, dtype=bool)
     dt, dp, ds0 = np.array(true_dist), np.array(pred_dist), np.array(stopped_dist)
     for group, sel in (("held-out", held), ("trained-on", ~held)):
         if sel.sum() > 1:
-            print(f"  {group} windows ({sel.sum()}): distance to the final scan true {dt[sel].mean():.2f} +- "
-                  f"{dt[sel].std():.2f} m, predicted {dp[sel].mean():.2f} +- {dp[sel].std():.2f} m, correlation "
-                  f"{np.corrcoef(dt[sel], dp[sel])[0, 1]:.3f}; on the first scan repeated (a stopped car, truth 0 m) "
-                  f"predicted {ds0[sel].mean():.2f} +- {ds0[sel].std():.2f} m")
+            print(
+                f"  {group} windows ({sel.sum()}): distance to the final scan true {dt[sel].mean():.2f} +- "
+                f"{dt[sel].std():.2f} m, predicted {dp[sel].mean():.2f} +- {dp[sel].std():.2f} m, correlation "
+                f"{np.corrcoef(dt[sel], dp[sel])[0, 1]:.3f}; on the first scan repeated (a stopped car, truth 0 m) "
+                f"predicted {ds0[sel].mean():.2f} +- {ds0[sel].std():.2f} m"
+            )
         if group == "held-out" and shifted:
             pred = np.mean(shifted, axis=0)
-            print(f"  held-out first scans moved v m a scan (the same points; truth {', '.join(f'{(mcfg.window - 1) * v:g}' for v in SHIFTS)} m "
-                  f"forward for v = {', '.join(f'{v:g}' for v in SHIFTS)}): predicted "
-                  f"{', '.join(f'{x:.2f}' for x in pred)} m ({len(shifted)} scans)")
+            print(
+                f"  held-out first scans moved v m a scan (the same points; truth "
+                f"{', '.join(f'{(mcfg.window - 1) * v:g}' for v in SHIFTS)} m "
+                f"forward for v = {', '.join(f'{v:g}' for v in SHIFTS)}): predicted "
+                f"{', '.join(f'{x:.2f}' for x in pred)} m ({len(shifted)} scans)"
+            )
         turn_g, straight_g = sel & turn, sel & ~turn
         if turn_g.sum() > 1:
-            print(f"  {group} turning windows ({turn_g.sum()}): yaw of the last scan, correlation predicted/true "
-                  f"{np.corrcoef(t[turn_g], p[turn_g])[0, 1]:.3f}, predicted/true ratio (least squares) "
-                  f"{float(t[turn_g] @ p[turn_g] / (t[turn_g] @ t[turn_g])):.2f}")
+            print(
+                f"  {group} turning windows ({turn_g.sum()}): yaw of the last scan, correlation predicted/true "
+                f"{np.corrcoef(t[turn_g], p[turn_g])[0, 1]:.3f}, predicted/true ratio (least squares) "
+                f"{float(t[turn_g] @ p[turn_g] / (t[turn_g] @ t[turn_g])):.2f}"
+            )
         if straight_g.any():
             a = np.abs(p[straight_g])
-            print(f"  {group} straight windows ({straight_g.sum()}): |predicted yaw| of the last scan median "
-                  f"{np.median(a):.4f} rad, 90th percentile {np.percentile(a, 90):.4f} rad (true: median "
-                  f"{np.median(np.abs(t[straight_g])):.4f})")
+            print(
+                f"  {group} straight windows ({straight_g.sum()}): |predicted yaw| of the last scan median "
+                f"{np.median(a):.4f} rad, 90th percentile {np.percentile(a, 90):.4f} rad (true: median "
+                f"{np.median(np.abs(t[straight_g])):.4f})"
+            )
 
 
 if __name__ == "__main__":

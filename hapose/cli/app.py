@@ -5,17 +5,20 @@ from __future__ import annotations
 import typer
 
 from hapose import __version__
+from hapose.cli.baseline_cmd import baseline
+from hapose.cli.evaluate_cmd import evaluate
+from hapose.cli.predict_cmd import predict
+from hapose.cli.report_cmd import render, report
 from hapose.cli.simulate_cmd import simulate
 from hapose.cli.store_cmds import inspect, preprocess
-from hapose.cli.predict_cmd import predict
-from hapose.cli.evaluate_cmd import evaluate
 from hapose.cli.train_cmd import train
-from hapose.cli.baseline_cmd import baseline
-from hapose.cli.report_cmd import render, report
 
 app = typer.Typer(
     name="hapose",
-    help="Learned LiDAR ego-pose estimation over bundles of scans: data pipeline, training, prediction, evaluation, baselines.",
+    help=(
+        "Learned LiDAR ego-pose estimation over bundles of scans: data pipeline, training, prediction, evaluation, "
+        "baselines."
+    ),
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -13,11 +12,15 @@ from hapose.cli.common import handle_errors, setup_logging
 @handle_errors
 def predict(
     store: str = typer.Argument(..., help="Store written by 'hapose preprocess'."),
-    checkpoint: Path = typer.Argument(..., help="Checkpoint written by 'hapose train' (e.g. RUN_DIR/checkpoints/last.pt)."),
+    checkpoint: Path = typer.Argument(
+        ..., help="Checkpoint written by 'hapose train' (e.g. RUN_DIR/checkpoints/last.pt)."
+    ),
     out_dir: Path = typer.Argument(..., help="Folder for XX.txt (KITTI format) and run.json."),
-    sequences: Optional[str] = typer.Option(None, "--sequences", "-s", help="Sequences, e.g. 00,07; default all complete."),
-    window: Optional[int] = typer.Option(None, "--window", "-W", help="Scans per window (default: the training window)."),
-    stride: Optional[int] = typer.Option(None, "--stride", "-S", help="Scans between window starts (default W-1)."),
+    sequences: str | None = typer.Option(
+        None, "--sequences", "-s", help="Sequences, e.g. 00,07; default all complete."
+    ),
+    window: int | None = typer.Option(None, "--window", "-W", help="Scans per window (default: the training window)."),
+    stride: int | None = typer.Option(None, "--stride", "-S", help="Scans between window starts (default W-1)."),
     batch_size: int = typer.Option(16, "--batch-size", "-b", min=1, help="Windows per forward pass."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
     stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
@@ -39,4 +42,7 @@ def predict(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "
             f"{info['scans_per_second']:.1f} scans/s -> {out_dir / (name + '.txt')}"
         )
-    typer.echo(f"predicted {report.scans} scans in {report.seconds:.1f} s ({report.scans_per_second:.1f} scans/s); {out_dir / 'run.json'}")
+    typer.echo(
+        f"predicted {report.scans} scans in {report.seconds:.1f} s ({report.scans_per_second:.1f} scans/s); "
+        f"{out_dir / 'run.json'}"
+    )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -12,10 +11,10 @@ from hapose.cli.common import handle_errors, setup_logging
 
 @handle_errors
 def report(
-    eval_jsons: List[Path] = typer.Argument(..., help="One 'hapose evaluate --json' file per method, in row order."),
-    names: Optional[List[str]] = typer.Option(
+    eval_jsons: list[Path] = typer.Argument(..., help="One 'hapose evaluate --json' file per method, in row order."),
+    names: list[str] | None = typer.Option(
         None, "--names", "-n", help="Row names, one per EVAL_JSON: repeat the option or separate with commas."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Write report.md and report.png into this folder."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Write report.md and report.png into this folder."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
     """Compare methods side by side per sequence (window APE, time per window), best per column marked."""
@@ -35,7 +34,7 @@ def render(
     sequence: str = typer.Option(..., "--sequence", "-s", help="The sequence, e.g. 07."),
     start: int = typer.Option(..., "--start", help="Index of the window's first scan."),
     window: int = typer.Option(10, "--window", "-W", help="Scans in the window."),
-    poses: Optional[List[str]] = typer.Option(
+    poses: list[str] | None = typer.Option(
         None, "--poses", "-p", help="NAME=DIR: a panel aligned with DIR/XX.txt (or a pose file); repeat for more."),
     out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
     max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -15,12 +14,18 @@ from hapose.cli.common import handle_errors, human_bytes, setup_logging
 def preprocess(
     kitti_root: Path = typer.Argument(..., help="KITTI odometry root (holding sequences/ and poses/)."),
     store: str = typer.Argument(..., help="Store to write: a directory or an fsspec URL."),
-    sequences: Optional[str] = typer.Option(None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all."),
+    sequences: str | None = typer.Option(
+        None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all."
+    ),
     config: str = typer.Option("paper", "--config", "-c", help="Preset name (paper, fast) or YAML file."),
-    workers: Optional[int] = typer.Option(None, "--workers", "-w", min=1, help="Local dask workers; default all cores."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Use an existing dask cluster, tcp://HOST:PORT."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Rebuild the named sequences; a store of another config is replaced whole."),
-    skip_bad_scans: bool = typer.Option(False, "--skip-bad-scans", help="Record broken scans as missing instead of failing."),
+    workers: int | None = typer.Option(None, "--workers", "-w", min=1, help="Local dask workers; default all cores."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Use an existing dask cluster, tcp://HOST:PORT."),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Rebuild the named sequences; a store of another config is replaced whole."
+    ),
+    skip_bad_scans: bool = typer.Option(
+        False, "--skip-bad-scans", help="Record broken scans as missing instead of failing."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
@@ -103,4 +108,7 @@ def inspect(
         total = sum(s["num_scans"] for s in info["sequences"])
         with tqdm(total=total, unit="scan", desc="verify", disable=quiet) as bar:
             checked = ps.verify(progress=bar.update)
-        typer.echo(f"verified: {sum(checked.values())} scans of {len(checked)} sequences match their checksums and fingerprints")
+        typer.echo(
+            f"verified: {sum(checked.values())} scans of {len(checked)} sequences match their "
+            "checksums and fingerprints"
+        )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -15,11 +14,11 @@ def train(
     store: str = typer.Argument(..., help="Store written by 'hapose preprocess'."),
     run_dir: Path = typer.Argument(..., help="Run folder: config.yaml, metrics.jsonl, checkpoints/."),
     preset: str = typer.Option("cpu", "--preset", "-p", help="Training preset: cpu, cpu-paper or paper."),
-    config: Optional[str] = typer.Option(None, "--config", "-c", help="YAML with model:/train: keys over the preset."),
-    steps: Optional[int] = typer.Option(None, "--steps", min=1, help="Training steps (overrides the preset)."),
-    val_sequences: Optional[str] = typer.Option(None, "--val-sequences", help="Held-out sequences, e.g. 07 or 07,09."),
+    config: str | None = typer.Option(None, "--config", "-c", help="YAML with model:/train: keys over the preset."),
+    steps: int | None = typer.Option(None, "--steps", min=1, help="Training steps (overrides the preset)."),
+    val_sequences: str | None = typer.Option(None, "--val-sequences", help="Held-out sequences, e.g. 07 or 07,09."),
     resume: bool = typer.Option(False, "--resume", help="Continue RUN_DIR from its last checkpoint."),
-    device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda (default: cuda when available)."),
+    device: str | None = typer.Option(None, "--device", help="cpu or cuda (default: cuda when available)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train the hierarchical-attention pose network on a store."""
@@ -47,7 +46,8 @@ def train(
     if v is not None:
         g = v.all.guesses
         typer.echo(
-            f"validation window APE: {v.all.model.ape_t:.3f} m, {v.all.model.ape_r:.4f} rad over {v.all.windows} windows "
+            f"validation window APE: {v.all.model.ape_t:.3f} m, {v.all.model.ape_r:.4f} rad "
+            f"over {v.all.windows} windows "
             f"(identity {g['identity'].ape_t:.3f} m / {g['identity'].ape_r:.4f} rad, "
             f"mean motion {g['mean_motion'].ape_t:.3f} m / {g['mean_motion'].ape_r:.4f} rad)"
         )

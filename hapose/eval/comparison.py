@@ -246,5 +246,7 @@ def comparison_markdown(cmp: Comparison) -> str:
     )
     if any(c.sequence == "all" for c in cmp.columns):
         pooled = ", ".join(cmp.common)
-        caption += f" 'all' pools the windows of sequences {pooled}" + ("; its s/window is their mean." if timed else ".")
+        caption += f" 'all' pools the windows of sequences {pooled}" + (
+            "; its s/window is their mean." if timed else "."
+        )
     return caption + "\n\n" + "\n".join(lines) + "\n"

@@ -42,7 +42,9 @@ def check_protocol(protocol: str, window: int = 10, num_windows: int = 100) -> N
     if protocol not in PROTOCOLS:
         raise ConfigError(f"protocol {protocol!r} is unknown; use one of {', '.join(PROTOCOLS)}")
     if window < 2:
-        raise ConfigError(f"--window {window}: a window needs at least 2 scans (the first one's error is 0 by construction)")
+        raise ConfigError(
+            f"--window {window}: a window needs at least 2 scans (the first one's error is 0 by construction)"
+        )
     if num_windows < 1:
         raise ConfigError(f"--num-windows {num_windows}: ask for at least 1 window")
 
@@ -332,7 +334,9 @@ class EvaluationReport:
         wins = [s.windows for s in self.sequences if s.windows is not None and s.windows.count]
         if self.protocol in ("windows", "all"):
             out["windows"] = sum(w.count for w in wins)
-            out["mean_translation_m"] = float(np.mean(np.concatenate([w.translation_m for w in wins]))) if wins else None
+            out["mean_translation_m"] = (
+                float(np.mean(np.concatenate([w.translation_m for w in wins]))) if wins else None
+            )
             out["mean_rotation_rad"] = float(np.mean(np.concatenate([w.rotation_rad for w in wins]))) if wins else None
         if self.protocol in ("sequence", "all"):
             pooled = SegmentErrors.concatenate([s.kitti.segments for s in self.sequences if s.kitti is not None])

@@ -24,7 +24,9 @@ def pyplot():
     try:
         import matplotlib
     except ImportError:
-        raise HaposeError("--plots needs matplotlib, which is not installed; install it with `pip install matplotlib`") from None
+        raise HaposeError(
+            "--plots needs matplotlib, which is not installed; install it with `pip install matplotlib`"
+        ) from None
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
@@ -51,11 +53,22 @@ def plot_sequence(result: SequenceEvaluation, out_dir: str | Path, dpi: int = 12
     fig, ax = plt.subplots(figsize=(7, 7))
     gt = ps["gt_xyz"]
     ax.plot(gt[:, 0], gt[:, 2], color="black", lw=1.5, label="ground truth")
-    ax.plot(ps["est_anchored_xyz"][:, 0], ps["est_anchored_xyz"][:, 2], color="tab:red", lw=1.0,
-            label="estimate (anchored at first scan)")
+    ax.plot(
+        ps["est_anchored_xyz"][:, 0],
+        ps["est_anchored_xyz"][:, 2],
+        color="tab:red",
+        lw=1.0,
+        label="estimate (anchored at first scan)",
+    )
     if "est_aligned_xyz" in ps:
-        ax.plot(ps["est_aligned_xyz"][:, 0], ps["est_aligned_xyz"][:, 2], color="tab:blue", lw=1.0, ls="--",
-                label="estimate (SE(3) Umeyama aligned)")
+        ax.plot(
+            ps["est_aligned_xyz"][:, 0],
+            ps["est_aligned_xyz"][:, 2],
+            color="tab:blue",
+            lw=1.0,
+            ls="--",
+            label="estimate (SE(3) Umeyama aligned)",
+        )
     ax.plot(gt[0, 0], gt[0, 2], "ko", ms=5, label="start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m, right)")
@@ -111,8 +124,16 @@ def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120
     fig, axes = plt.subplots(1, 4 if turns else 3, figsize=(20 if turns else 15, 4))
     ax = axes[0]
     ax.semilogy([e["step"] for e in train], [e["loss"] for e in train], lw=0.8, label="loss")
-    ax.semilogy([e["step"] for e in train], [e["loss_translation"] for e in train], lw=0.6, alpha=0.7, label="MSE translation (m²)")
-    ax.semilogy([e["step"] for e in train], [e["loss_rotation"] for e in train], lw=0.6, alpha=0.7, label="geodesic (rad)")
+    ax.semilogy(
+        [e["step"] for e in train],
+        [e["loss_translation"] for e in train],
+        lw=0.6,
+        alpha=0.7,
+        label="MSE translation (m²)",
+    )
+    ax.semilogy(
+        [e["step"] for e in train], [e["loss_rotation"] for e in train], lw=0.6, alpha=0.7, label="geodesic (rad)"
+    )
     ax.set(xlabel="step", title="training loss")
     ax.legend()
     for ax, key, unit in ((axes[1], "t", "m"), (axes[2], "r", "rad")):
@@ -120,17 +141,34 @@ def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120
         ax.plot(steps, [e[f"ape_{key}"] for e in val], "o-", label="model")
         for guess, style in (("identity", "--"), ("mean_motion", ":")):
             if val and f"{guess}_ape_{key}" in val[0]:
-                ax.axhline(val[0][f"{guess}_ape_{key}"], ls=style, color="gray", label=f"{guess.replace('_', ' ')} guess")
-        ax.set(xlabel="step", ylabel=f"window APE ({unit})", title=f"validation window APE, {'translation' if key == 't' else 'rotation'}")
+                ax.axhline(
+                    val[0][f"{guess}_ape_{key}"], ls=style, color="gray", label=f"{guess.replace('_', ' ')} guess"
+                )
+        ax.set(
+            xlabel="step",
+            ylabel=f"window APE ({unit})",
+            title=f"validation window APE, {'translation' if key == 't' else 'rotation'}",
+        )
         ax.set_ylim(bottom=0)
         ax.legend()
     if turns:
         # Drives mostly go straight: the rotation error over the windows that turn, on its own.
         ax = axes[3]
         ax.plot([e["step"] for e in turns], [e["turning"]["ape_r"] for e in turns], "o-", label="model")
-        ax.plot([e["step"] for e in turns], [e["straight"]["ape_r"] for e in turns], "s-", ms=3, alpha=0.7, label="model, straight windows")
+        ax.plot(
+            [e["step"] for e in turns],
+            [e["straight"]["ape_r"] for e in turns],
+            "s-",
+            ms=3,
+            alpha=0.7,
+            label="model, straight windows",
+        )
         ax.axhline(turns[0]["turning"]["identity_ape_r"], ls="--", color="gray", label="identity guess")
-        ax.set(xlabel="step", ylabel="window APE (rad)", title=f"rotation over the {turns[0]['turning']['windows']} turning windows")
+        ax.set(
+            xlabel="step",
+            ylabel="window APE (rad)",
+            title=f"rotation over the {turns[0]['turning']['windows']} turning windows",
+        )
         ax.set_ylim(bottom=0)
         ax.legend()
     fig.tight_layout()

@@ -31,34 +31,72 @@ def render_table(report: EvaluationReport) -> str:
         rows = []
         for s in report.sequences:
             w = s.windows
-            row = [s.name, str(s.num_scans), str(w.count), _f(w.mean_translation_m, ".4f"), _f(w.mean_rotation_rad, ".5f")]
+            row = [
+                s.name,
+                str(s.num_scans),
+                str(w.count),
+                _f(w.mean_translation_m, ".4f"),
+                _f(w.mean_rotation_rad, ".5f"),
+            ]
             rows.append(row + ([_f(s.seconds_per_window, ".4f")] if timed else []))
         if many:
-            rows.append(["all", str(sum(s.num_scans for s in report.sequences)), str(summary["windows"]),
-                         _f(summary["mean_translation_m"], ".4f"), _f(summary["mean_rotation_rad"], ".5f")]
-                        + (["-"] if timed else []))
-        out.append(f"window protocol: mean over windows of {report.window} scans (both re-anchored at each window's first scan), APE RMSE")
+            rows.append(
+                [
+                    "all",
+                    str(sum(s.num_scans for s in report.sequences)),
+                    str(summary["windows"]),
+                    _f(summary["mean_translation_m"], ".4f"),
+                    _f(summary["mean_rotation_rad"], ".5f"),
+                ]
+                + (["-"] if timed else [])
+            )
+        out.append(
+            f"window protocol: mean over windows of {report.window} scans "
+            "(both re-anchored at each window's first scan), APE RMSE"
+        )
         out += _table(header, rows)
     if report.protocol in ("sequence", "all"):
         if out:
             out.append("")
-        header = ["sequence", "length (m)", "APE t (m)", "APE r (rad)", "aligned t (m)", "aligned r (rad)",
-                  "RPE t (m)", "RPE r (rad)", "t_rel (%)", "r_rel (deg/100m)"]
+        header = [
+            "sequence",
+            "length (m)",
+            "APE t (m)",
+            "APE r (rad)",
+            "aligned t (m)",
+            "aligned r (rad)",
+            "RPE t (m)",
+            "RPE r (rad)",
+            "t_rel (%)",
+            "r_rel (deg/100m)",
+        ]
         rows = []
         for s in report.sequences:
             a, u, r, k = s.ape_anchored, s.ape_aligned, s.rpe, s.kitti
-            rows.append([
-                s.name, f"{s.length_m:.1f}",
-                _f(a.translation_m.rmse, ".4f"), _f(a.rotation_rad.rmse, ".5f"),
-                _f(u.translation_m.rmse if u else None, ".4f"), _f(u.rotation_rad.rmse if u else None, ".5f"),
-                _f(r.translation_m.rmse if r else None, ".4f"), _f(r.rotation_rad.rmse if r else None, ".5f"),
-                _f(k.t_rel_percent, ".3f"), _f(k.r_rel_deg_per_100m, ".4f"),
-            ])
+            rows.append(
+                [
+                    s.name,
+                    f"{s.length_m:.1f}",
+                    _f(a.translation_m.rmse, ".4f"),
+                    _f(a.rotation_rad.rmse, ".5f"),
+                    _f(u.translation_m.rmse if u else None, ".4f"),
+                    _f(u.rotation_rad.rmse if u else None, ".5f"),
+                    _f(r.translation_m.rmse if r else None, ".4f"),
+                    _f(r.rotation_rad.rmse if r else None, ".5f"),
+                    _f(k.t_rel_percent, ".3f"),
+                    _f(k.r_rel_deg_per_100m, ".4f"),
+                ]
+            )
         if many:
-            rows.append(["all", f"{sum(s.length_m for s in report.sequences):.1f}"] + ["-"] * 6
-                        + [_f(summary["t_rel_percent"], ".3f"), _f(summary["r_rel_deg_per_100m"], ".4f")])
-        out.append("sequence protocol: APE RMSE anchored at the first scan and after SE(3) Umeyama alignment; "
-                   "RPE RMSE over consecutive scans; KITTI devkit drift over 100-800 m")
+            rows.append(
+                ["all", f"{sum(s.length_m for s in report.sequences):.1f}"]
+                + ["-"] * 6
+                + [_f(summary["t_rel_percent"], ".3f"), _f(summary["r_rel_deg_per_100m"], ".4f")]
+            )
+        out.append(
+            "sequence protocol: APE RMSE anchored at the first scan and after SE(3) Umeyama alignment; "
+            "RPE RMSE over consecutive scans; KITTI devkit drift over 100-800 m"
+        )
         out += _table(header, rows)
     return "\n".join(out)
 

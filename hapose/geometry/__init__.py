@@ -4,16 +4,16 @@ This layer imports nothing else of hapose.
 """
 
 from hapose.geometry.se3 import (
+    change_frame,
     compose,
+    consecutive_relative,
     from_kitti_rows,
     inverse,
     is_rigid,
     make_se3,
     relative_to_first,
-    consecutive_relative,
     rotation_about_axis,
     to_kitti_rows,
-    change_frame,
 )
 
 __all__ = [

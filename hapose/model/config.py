@@ -239,7 +239,9 @@ _FLAT_KEYS = {
     "encoder_norm": ("extensions", "encoder_norm"),
 }
 _FLAT_CROSS = {"cross_k": "k", "cross_channels": "channels", "cross_scale": "scale", "cross_points": "reference_points"}
-_FLAT_ONLY = set(_FLAT_KEYS) - {"sampling"} | set(_FLAT_CROSS) | {"cross_scan", "decoder_difference", "difference_scale"}
+_FLAT_ONLY = (
+    set(_FLAT_KEYS) - {"sampling"} | set(_FLAT_CROSS) | {"cross_scan", "decoder_difference", "difference_scale"}
+)
 
 
 def is_flat_config(data: dict) -> bool:

@@ -51,7 +51,9 @@ def relative_poses(T_first_k: torch.Tensor, i: torch.Tensor, j: torch.Tensor) ->
     return R_ij, t_ij
 
 
-def pose_loss(pred: torch.Tensor, gt: torch.Tensor, cfg: LossConfig | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+def pose_loss(
+    pred: torch.Tensor, gt: torch.Tensor, cfg: LossConfig | None = None
+) -> tuple[torch.Tensor, dict[str, float]]:
     """The loss over the pairs of each window.
 
     Args:

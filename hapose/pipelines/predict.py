@@ -76,10 +76,14 @@ class PredictConfig(StrictModel):
 
         W = model.window if self.window is None else self.window
         if not 2 <= W <= model.window:
-            raise ConfigError(f"--window {W}: the checkpoint was trained on windows of {model.window}; use 2 to {model.window}")
+            raise ConfigError(
+                f"--window {W}: the checkpoint was trained on windows of {model.window}; use 2 to {model.window}"
+            )
         S = W - 1 if self.stride is None else self.stride
         if not 1 <= S <= W - 1:
-            raise ConfigError(f"--stride {S}: consecutive windows must share a scan; use 1 to {W - 1} for windows of {W}")
+            raise ConfigError(
+                f"--stride {S}: consecutive windows must share a scan; use 1 to {W - 1} for windows of {W}"
+            )
         if self.stitch not in ("chain", "graph"):
             raise ConfigError(f"--stitch {self.stitch!r}: expected chain or graph")
         return self.model_copy(update={"window": W, "stride": S, "device": resolve_device(self.device)})
@@ -127,21 +131,31 @@ class _ScanReader:
         return self.sampler.sample_rows([self._seq.scan(i)], np.random.default_rng([self.seed, i]))[0]
 
 
-def read_sampled_scans(location: str, name: str, indices: np.ndarray, sampler: ScanSampler, *, seed: int = 0,
-                       num_workers: int = 2, progress: bool = False) -> SampledScans:
+def read_sampled_scans(
+    location: str,
+    name: str,
+    indices: np.ndarray,
+    sampler: ScanSampler,
+    *,
+    seed: int = 0,
+    num_workers: int = 2,
+    progress: bool = False,
+) -> SampledScans:
     """The model's input for scans ``indices`` of a stored sequence, in order: each sampled by
     ``sampler`` with seed (seed, scan index); ``points`` ``(len(indices), M, C)``."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
-    loader = DataLoader(_ScanReader(location, name, indices, sampler, seed), batch_size=64, num_workers=num_workers,
-                        collate_fn=np.stack)
+    loader = DataLoader(
+        _ScanReader(location, name, indices, sampler, seed), batch_size=64, num_workers=num_workers, collate_fn=np.stack
+    )
     rows = list(tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False))
     return sampler.split(np.concatenate(rows))
 
 
-def predict_windows(model, scans: SampledScans, window: int, stride: int, batch_size: int = 16, device: str = "cpu",
-                    on_scans=None) -> tuple[list[int], list[np.ndarray]]:
+def predict_windows(
+    model, scans: SampledScans, window: int, stride: int, batch_size: int = 16, device: str = "cpu", on_scans=None
+) -> tuple[list[int], list[np.ndarray]]:
     """Run the network over windows of a sequence's sampled scans.
 
     Args:
@@ -225,34 +239,50 @@ def run_predict(
         valid = seq.array("scan_ok").astype(bool)
         indices = np.flatnonzero(valid)
         if len(indices) < 2:
-            raise HaposeError(f"sequence {name} in {store_location} has {len(indices)} valid scans; prediction needs at least 2")
-        scans = read_sampled_scans(str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers,
-                                   progress=progress)
+            raise HaposeError(
+                f"sequence {name} in {store_location} has {len(indices)} valid scans; prediction needs at least 2"
+            )
+        scans = read_sampled_scans(
+            str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers, progress=progress
+        )
         t_read = time.perf_counter() - t0
         bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
         t1 = time.perf_counter()
-        starts, outputs = predict_windows(model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device,
-                                          on_scans=bar.update)
+        starts, outputs = predict_windows(
+            model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update
+        )
         bar.close()
         t_infer = time.perf_counter() - t1
         T_valid = STITCHERS[cfg.stitch](len(indices), starts, outputs)
         seconds = time.perf_counter() - t0
-        run.write_sequence(name, T_valid, valid, seq.array("timestamps"), seq.T_cam0_velo, {
-            "num_scans": int(len(valid)),
-            "windows": len(starts),
-            "missing_frames": [int(f) for f in seq.array("frame_ids")[~valid]],
-            "seconds": seconds,
-            "read_seconds": t_read,
-            "inference_seconds": t_infer,
-            "seconds_per_window": t_infer / len(starts),
-            "scans_per_second": len(valid) / seconds,
-        })
+        run.write_sequence(
+            name,
+            T_valid,
+            valid,
+            seq.array("timestamps"),
+            seq.T_cam0_velo,
+            {
+                "num_scans": int(len(valid)),
+                "windows": len(starts),
+                "missing_frames": [int(f) for f in seq.array("frame_ids")[~valid]],
+                "seconds": seconds,
+                "read_seconds": t_read,
+                "inference_seconds": t_infer,
+                "seconds_per_window": t_infer / len(starts),
+                "scans_per_second": len(valid) / seconds,
+            },
+        )
     seconds = time.perf_counter() - t_all
     run.finish(
         parameters={**cfg.model_dump(mode="json"), "sampling": sampler.parameters()},
-        sources={"checkpoint": str(ckpt_path), "checkpoint_sha256": file_sha256(ckpt_path),
-                 "checkpoint_step": int(ckpt["step"]), "store": str(store_location),
-                 "store_fingerprint": store.fingerprint, "trained_on_store": ckpt["store_fingerprint"]},
+        sources={
+            "checkpoint": str(ckpt_path),
+            "checkpoint_sha256": file_sha256(ckpt_path),
+            "checkpoint_step": int(ckpt["step"]),
+            "store": str(store_location),
+            "store_fingerprint": store.fingerprint,
+            "trained_on_store": ckpt["store_fingerprint"],
+        },
         seconds=seconds,
     )
     return PredictReport(out_dir=Path(out_dir), sequences=run.sequences, seconds=seconds, scans=run.scans)

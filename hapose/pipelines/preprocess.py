@@ -181,7 +181,14 @@ def run_preprocess(
         report.workers = len(client.scheduler_info(n_workers=-1)["workers"])
         report.startup_seconds = time.perf_counter() - t0
         t1 = time.perf_counter()
-        _run_tasks(client, writer, todo, config, report, tqdm(total=total, unit="scan", desc="preprocess", disable=not progress, smoothing=0.1))
+        _run_tasks(
+            client,
+            writer,
+            todo,
+            config,
+            report,
+            tqdm(total=total, unit="scan", desc="preprocess", disable=not progress, smoothing=0.1),
+        )
         report.seconds = time.perf_counter() - t1
     return report
 

@@ -144,7 +144,9 @@ def run_render(
     for name, T in trajectories:
         title = name
         if gt is not None:
-            ape = window_ape(velo_to_kitti_camera(T, seq.T_cam0_velo)[sl], velo_to_kitti_camera(gt, seq.T_cam0_velo)[sl])
+            ape = window_ape(
+                velo_to_kitti_camera(T, seq.T_cam0_velo)[sl], velo_to_kitti_camera(gt, seq.T_cam0_velo)[sl]
+            )
             result.window_ape[name] = ape
             title = f"{name}: APE {ape[0]:.3f} m, {ape[1]:.4f} rad"
         panels.append((title, window_poses(T)))
@@ -155,7 +157,11 @@ def run_render(
     result.panels = [t for t, _ in panels]
     frames = result.frames
     plot_alignment(
-        clouds, panels, out_png, frame_ids=frames, panel_px=panel_px,
+        clouds,
+        panels,
+        out_png,
+        frame_ids=frames,
+        panel_px=panel_px,
         title=f"KITTI {seq.name}, frames {frames[0]}-{frames[-1]}: top view in frame {frames[0]}'s LiDAR frame",
     )
     return result

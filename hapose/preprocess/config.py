@@ -16,7 +16,7 @@ class CropConfig(StrictModel):
     max_range: float | None = Field(None, gt=0.0, description="None keeps every far point")
 
     @model_validator(mode="after")
-    def _ordered(self) -> "CropConfig":
+    def _ordered(self) -> CropConfig:
         if self.max_range is not None and self.max_range <= self.min_range:
             raise ValueError("max_range must be larger than min_range")
         return self

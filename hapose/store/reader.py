@@ -104,9 +104,13 @@ class PoseStore:
                 raise StoreNotFoundError(f"{path} does not exist; create a store with 'hapose preprocess'")
             raise StoreError(f"{path} has no zarr.json; it is not a hapose store")
         try:
-            self.root = zarr.open_group(open_zarr_store(self.location, read_only=True, storage_options=storage_options), mode="r")
+            self.root = zarr.open_group(
+                open_zarr_store(self.location, read_only=True, storage_options=storage_options), mode="r"
+            )
         except FileNotFoundError:
-            raise StoreNotFoundError(f"{self.location} does not exist; create a store with 'hapose preprocess'") from None
+            raise StoreNotFoundError(
+                f"{self.location} does not exist; create a store with 'hapose preprocess'"
+            ) from None
         except Exception as exc:
             raise StoreError(f"{self.location} cannot be opened as a zarr group ({exc})") from None
         self.attrs = dict(self.root.attrs)
@@ -115,7 +119,8 @@ class PoseStore:
             raise StoreError(f"{self.location} is not a hapose store (no 'hapose' format attribute)")
         if meta.get("schema_version") != SCHEMA_VERSION:
             raise StoreError(
-                f"{self.location} has store schema {meta.get('schema_version')}; this hapose reads schema {SCHEMA_VERSION}"
+                f"{self.location} has store schema {meta.get('schema_version')}; "
+                f"this hapose reads schema {SCHEMA_VERSION}"
             )
 
     @property
@@ -225,7 +230,9 @@ class PoseStore:
             g = s.group
             done = np.asarray(g["shard_done"][:])
             if not done.all():
-                raise IntegrityError(f"sequence {name} is marked complete but shards {np.flatnonzero(done == 0).tolist()} are unwritten")
+                raise IntegrityError(
+                    f"sequence {name} is marked complete but shards {np.flatnonzero(done == 0).tolist()} are unwritten"
+                )
             sums = np.asarray(g["checksums"][:])
             counts = s.num_points
             S = int(g.attrs["scans_per_shard"])

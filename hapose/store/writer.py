@@ -255,7 +255,9 @@ class StoreWriter:
         g = self.root[name]
         done = np.asarray(g["shard_done"][:])
         if not done.all():
-            raise StoreError(f"sequence {name} in {self.location} has unwritten shards {np.flatnonzero(done == 0).tolist()}")
+            raise StoreError(
+                f"sequence {name} in {self.location} has unwritten shards {np.flatnonzero(done == 0).tolist()}"
+            )
         meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
         fp = content_fingerprint(np.asarray(g["checksums"][:]), meta)
         entry = self.sequences[name]

@@ -37,7 +37,9 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
         if not parts:
             raise InvalidDatasetError(f"{path}:{lineno} is empty; KITTI pose files must have 12 entries per row")
         if len(parts) != 12:
-            raise InvalidDatasetError(f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row")
+            raise InvalidDatasetError(
+                f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row"
+            )
         try:
             rows.append([float(x) for x in parts])
         except ValueError:

@@ -46,7 +46,9 @@ class TrajectoryRun:
             valid: ``(F,)``; timestamps: ``(F,)`` s; T_cam0_velo: the extrinsic.
             info: the sequence's figures (``num_scans``, ``windows``, ``seconds_per_window``, ...).
         """
-        path = write_kitti_poses(self.out_dir / f"{name}.txt", drive_trajectory(T_valid, valid, timestamps, T_cam0_velo))
+        path = write_kitti_poses(
+            self.out_dir / f"{name}.txt", drive_trajectory(T_valid, valid, timestamps, T_cam0_velo)
+        )
         self.sequences[name] = info
         self.scans += len(valid)
         return path

@@ -46,7 +46,9 @@ def stitch_chain(num_scans: int, starts: list[int], window_poses: list[np.ndarra
     return T
 
 
-def stitch_graph(num_scans: int, starts: list[int], window_poses: list[np.ndarray], *, iterations: int = 100) -> np.ndarray:
+def stitch_graph(
+    num_scans: int, starts: list[int], window_poses: list[np.ndarray], *, iterations: int = 100
+) -> np.ndarray:
     """Fuse all windows' pair estimates in one pose graph (Open3D, Levenberg-Marquardt).
 
     Every window contributes an edge for each pair (i, j) of its scans with the estimated
@@ -71,9 +73,7 @@ def stitch_graph(num_scans: int, starts: list[int], window_poses: list[np.ndarra
             for b in range(a + 1, len(P)):
                 # Open3D's edge maps the source node (s + b) into the target node (s + a).
                 T_a_b = inverse(P[a]) @ P[b]
-                graph.edges.append(
-                    o3d.pipelines.registration.PoseGraphEdge(s + b, s + a, T_a_b, info, uncertain=False)
-                )
+                graph.edges.append(o3d.pipelines.registration.PoseGraphEdge(s + b, s + a, T_a_b, info, uncertain=False))
     option = o3d.pipelines.registration.GlobalOptimizationOption(
         max_correspondence_distance=1.0, edge_prune_threshold=1.0, reference_node=0
     )
@@ -89,8 +89,9 @@ def stitch_graph(num_scans: int, starts: list[int], window_poses: list[np.ndarra
 STITCHERS = {"chain": stitch_chain, "graph": stitch_graph}
 
 
-def drive_trajectory(T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndarray, T_cam0_velo: np.ndarray
-                     ) -> np.ndarray:
+def drive_trajectory(
+    T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndarray, T_cam0_velo: np.ndarray
+) -> np.ndarray:
     """The KITTI-format trajectory of a whole sequence from the poses of its valid scans.
 
     Args:
@@ -108,8 +109,14 @@ def drive_trajectory(T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndar
     return velo_to_kitti_camera(interpolate_missing(T_velo, valid, timestamps), T_cam0_velo)
 
 
-def assemble_trajectory(window_poses: list[np.ndarray], starts: list[int], valid: np.ndarray, timestamps: np.ndarray,
-                        T_cam0_velo: np.ndarray, stitch: str = "chain") -> np.ndarray:
+def assemble_trajectory(
+    window_poses: list[np.ndarray],
+    starts: list[int],
+    valid: np.ndarray,
+    timestamps: np.ndarray,
+    T_cam0_velo: np.ndarray,
+    stitch: str = "chain",
+) -> np.ndarray:
     """Window outputs -> the KITTI-format trajectory of a whole sequence.
 
     Args:

@@ -43,10 +43,15 @@ def test_correction_is_applied_once():
     assert times.shape == (0,)
     assert np.allclose(xyz, correct_vertical_angle(raw)[:, :3], atol=1e-6)
     frame, _ = KissICP(base.kiss_config()).register_frame(xyz, times)
-    order = lambda a: a[np.lexsort(a.T)]
+
+    def order(a):
+        return a[np.lexsort(a.T)]
+
     assert np.allclose(order(np.asarray(frame)), order(xyz), atol=1e-9)
     # ... and hapose's correction is kiss-icp's own (which its KITTI loader would have applied).
-    kiss = np.asarray(kiss_icp_pybind._correct_kitti_scan(kiss_icp_pybind._Vector3dVector(raw[:, :3].astype(np.float64))))
+    kiss = np.asarray(
+        kiss_icp_pybind._correct_kitti_scan(kiss_icp_pybind._Vector3dVector(raw[:, :3].astype(np.float64)))
+    )
     assert np.abs(kiss - xyz).max() < 1e-4
     assert not np.allclose(KissICPBaseline(KissICPConfig(kitti_correction=False)).frame_input(raw)[0], xyz, atol=1e-3)
 
@@ -65,8 +70,9 @@ def test_real_sequence_07(kitti_sample, deskew, t_bound, r_bound):
     (seq,) = open_kitti(kitti_sample, "07")
     result = KissICPBaseline(KissICPConfig(deskew=deskew, max_num_threads=1)).estimate(seq)
     assert np.array_equal(result.poses_velo[0], np.eye(4)) and result.windows == 1
-    t, r = window_ape(velo_to_kitti_camera(result.poses_velo, seq.T_cam0_velo),
-                      velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo))
+    t, r = window_ape(
+        velo_to_kitti_camera(result.poses_velo, seq.T_cam0_velo), velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
+    )
     # Measured: 0.045 m / 0.0025 rad without deskewing, 0.039 m / 0.0063 rad with (GT moves 1.1 m);
     # docs/baselines.md says why deskewing does not help on KITTI's odometry scans.
     assert t < t_bound and r < r_bound

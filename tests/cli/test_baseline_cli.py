@@ -118,7 +118,8 @@ def test_missing_kitti_root(tmp_path):
     r = invoke("baseline", "kiss-icp", tmp_path / "nope", tmp_path / "out")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'nope'} does not exist; expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
+        f"error: {tmp_path / 'nope'} does not exist; "
+        "expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
     )
     assert not (tmp_path / "out").exists()
 
@@ -136,12 +137,17 @@ def test_bad_voxel_size(tmp_path, value):
 
 def test_bad_window_workers_and_deskew(tmp_path):
     r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--window", 1)
-    assert (r.exit_code, r.stderr) == (2, "error: --window 1: a window needs at least 2 scans (the seed paper's is 10)\n")
+    assert (r.exit_code, r.stderr) == (
+        2,
+        "error: --window 1: a window needs at least 2 scans (the seed paper's is 10)\n",
+    )
     r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--workers", 0)
     assert (r.exit_code, r.stderr) == (2, "error: --workers 0: use at least 1 process\n")
     r = invoke("baseline", "open3d-multiway", tmp_path, tmp_path / "out", "--deskew")
     assert (r.exit_code, r.stderr) == (
-        2, "error: --deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option\n")
+        2,
+        "error: --deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option\n",
+    )
 
 
 @pytest.mark.kitti

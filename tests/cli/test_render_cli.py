@@ -43,7 +43,10 @@ def test_render_window(kitti_sample, drifting, tmp_path):
     assert t > 0.01  # 5% of the 1.1 m the window drives
     assert r.stdout.splitlines() == [
         f"drift: window APE {t:.4f} m, {rot:.5f} rad",
-        f"wrote {out} (3 panels: unaligned (each scan in its own frame); drift: APE {t:.3f} m, {rot:.4f} rad; ground truth)",
+        (
+            f"wrote {out} (3 panels: unaligned (each scan in its own frame); "
+            f"drift: APE {t:.3f} m, {rot:.4f} rad; ground truth)"
+        ),
     ]
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size == (3 * 600, 600)  # three 600 px panels side by side
@@ -60,15 +63,23 @@ def test_bad_window_and_pose_file(kitti_sample, drifting, tmp_path):
     out = tmp_path / "x.png"
     r = invoke("render", kitti_sample, "-s", "07", "--start", 5, "--out", out)
     assert (r.exit_code, r.stderr) == (
-        2, "error: --start 5: a window of 10 scans must lie inside sequence 07's 10 scans; use --start 0 to 0\n")
+        2,
+        "error: --start 5: a window of 10 scans must lie inside sequence 07's 10 scans; use --start 0 to 0\n",
+    )
     write_kitti_poses(folder / "07.txt", gt[:9])
     r = invoke("render", kitti_sample, "-s", "07", "--start", 0, "--poses", f"drift={folder}", "--out", out)
     assert (r.exit_code, r.stderr) == (
-        2, (f"error: {folder / '07.txt'} has 9 poses but sequence 07 holds 10 scans; "
-            "a trajectory needs one pose per scan (line i for scan i)\n"))
+        2,
+        (
+            f"error: {folder / '07.txt'} has 9 poses but sequence 07 holds 10 scans; "
+            "a trajectory needs one pose per scan (line i for scan i)\n"
+        ),
+    )
     r = invoke("render", kitti_sample, "-s", "07", "--start", 0, "--poses", f"gone={tmp_path / 'gone'}", "--out", out)
     assert (r.exit_code, r.stderr) == (
-        2, f"error: {tmp_path / 'gone'} does not exist; expected a KITTI pose file (12 numbers per line)\n")
+        2,
+        f"error: {tmp_path / 'gone'} does not exist; expected a KITTI pose file (12 numbers per line)\n",
+    )
     assert not out.exists()
 
 
@@ -82,5 +93,10 @@ def test_bad_poses_spec(tmp_path, spec):
 
 
 def test_duplicate_poses_name(tmp_path):
-    r = invoke("render", tmp_path, "-s", "07", "--start", 0, "--poses", "a=x", "--poses", "a=y", "--out", tmp_path / "x.png")
-    assert (r.exit_code, r.stderr) == (2, "error: --poses: the name 'a' is given twice; give each trajectory its own name\n")
+    r = invoke(
+        "render", tmp_path, "-s", "07", "--start", 0, "--poses", "a=x", "--poses", "a=y", "--out", tmp_path / "x.png"
+    )
+    assert (r.exit_code, r.stderr) == (
+        2,
+        "error: --poses: the name 'a' is given twice; give each trajectory its own name\n",
+    )

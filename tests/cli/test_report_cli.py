@@ -25,8 +25,14 @@ def evals(tmp_path):
     gt = tmp_path / "gt"
     write_kitti_poses(gt / "00.txt", chain(40, yaw_rad=0.01))
     specs = {
-        "good": (chain(40, step_m=1.01, yaw_rad=0.0101), {"method": "kiss-icp", "sequences": {"00": {"seconds_per_window": 0.4}}}),
-        "poor": (chain(40, step_m=1.05, yaw_rad=0.012), {"method": "open3d-multiway", "sequences": {"00": {"seconds_per_window": 90.0}}}),
+        "good": (
+            chain(40, step_m=1.01, yaw_rad=0.0101),
+            {"method": "kiss-icp", "sequences": {"00": {"seconds_per_window": 0.4}}},
+        ),
+        "poor": (
+            chain(40, step_m=1.05, yaw_rad=0.012),
+            {"method": "open3d-multiway", "sequences": {"00": {"seconds_per_window": 90.0}}},
+        ),
         "anon": (chain(40, step_m=1.02, yaw_rad=0.0100), None),
     }
     paths = []
@@ -82,7 +88,9 @@ def test_names_count_must_match(evals):
 def test_missing_and_bad_json(evals, tmp_path):
     r = invoke("report", evals[0], tmp_path / "none.json")
     assert (r.exit_code, r.stderr) == (
-        2, f"error: {tmp_path / 'none.json'} does not exist; expected the JSON that `hapose evaluate --json` writes\n")
+        2,
+        f"error: {tmp_path / 'none.json'} does not exist; expected the JSON that `hapose evaluate --json` writes\n",
+    )
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     r = invoke("report", bad)

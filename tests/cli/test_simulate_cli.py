@@ -59,8 +59,14 @@ def test_progress_bar_counts_scans(tmp_path):
 @pytest.mark.parametrize(
     "args, line",
     [
-        (("--frames", "0"), "error: frames = 0: a drive needs at least one scan; ask for a positive number of scans (--frames)"),
-        (("--frames", "-3"), "error: frames = -3: a drive needs at least one scan; ask for a positive number of scans (--frames)"),
+        (
+            ("--frames", "0"),
+            "error: frames = 0: a drive needs at least one scan; ask for a positive number of scans (--frames)",
+        ),
+        (
+            ("--frames", "-3"),
+            "error: frames = -3: a drive needs at least one scan; ask for a positive number of scans (--frames)",
+        ),
         (("--seed", "-1"), "error: seed = -1: seeds are non-negative integers; give one such as 0 (--seed)"),
         (
             ("--sequences", "00,x"),

@@ -67,7 +67,9 @@ def test_skip_bad_scans_records_the_scan_as_missing(kitti_bad, tmp_path):
 
 def test_preprocess_and_inspect_the_real_sample(kitti_sample, tmp_path):
     store = tmp_path / "sample.zarr"
-    r = invoke("preprocess", kitti_sample, store, "--sequences", "00,03,05,07", "--config", "fast", "--workers", "2", "--quiet")
+    r = invoke(
+        "preprocess", kitti_sample, store, "--sequences", "00,03,05,07", "--config", "fast", "--workers", "2", "--quiet"
+    )
     assert r.exit_code == 0, r.output
     for name, n in [("00", 11), ("03", 10), ("05", 10), ("07", 10)]:
         assert f"sequence {name}: {n} scans, written" in r.stdout
@@ -84,7 +86,10 @@ def test_preprocess_and_inspect_the_real_sample(kitti_sample, tmp_path):
     assert lines[-1] == "verified: 41 scans of 4 sequences match their checksums and fingerprints"
     again = invoke("preprocess", kitti_sample, store, "--sequences", "00-07", "--config", "fast", "--quiet")
     assert again.exit_code == 2  # 01, 02, 04, 06 are not in the sample
-    assert again.stderr.startswith(f"error: {kitti_sample}/sequences/01 does not exist or has no velodyne folder; sequences available under {kitti_sample}: 00, 03, 05, 07")
+    assert again.stderr.startswith(
+        f"error: {kitti_sample}/sequences/01 does not exist or has no velodyne folder; "
+        f"sequences available under {kitti_sample}: 00, 03, 05, 07"
+    )
     again = invoke("preprocess", kitti_sample, store, "--sequences", "00,03,05,07", "--config", "fast", "--quiet")
     assert again.exit_code == 0
     assert f"nothing to do: {store} already holds every sequence asked" in again.stdout
@@ -115,5 +120,6 @@ def test_missing_kitti_root(tmp_path):
     r = invoke("preprocess", tmp_path / "nokitti", tmp_path / "s")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'nokitti'} does not exist; expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
+        f"error: {tmp_path / 'nokitti'} does not exist; "
+        "expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
     )

@@ -58,7 +58,9 @@ def test_train_then_predict(sample_store, tiny_yaml, tmp_path):
     r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 3, "--val-sequences", "07", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == f"error: {run} already holds a run; pass --resume to continue it or choose a new RUN_DIR\n"
-    r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 5, "--val-sequences", "07", "--resume", "--quiet")
+    r = invoke(
+        "train", sample_store, run, "--config", tiny_yaml, "--steps", 5, "--val-sequences", "07", "--resume", "--quiet"
+    )
     assert r.exit_code == 2
     assert r.stderr == (
         f"error: {run / 'checkpoints' / 'last.pt'} was trained with another config (train.steps is 3 in the "
@@ -86,7 +88,8 @@ def test_train_bad_input(sample_store, tiny_yaml, tmp_path):
     r = invoke("train", sample_store, tmp_path / "r", "--config", bad, "--quiet")
     assert r.exit_code == 2
     assert r.stderr.startswith("error: ") and (
-        "model: Value error, encoder.embed_dim 30 is not divisible by attention.point_heads 4" in r.stderr)
+        "model: Value error, encoder.embed_dim 30 is not divisible by attention.point_heads 4" in r.stderr
+    )
     r = invoke("train", sample_store, tmp_path / "r", "--device", "tpu", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --device 'tpu': expected cpu or cuda\n"

@@ -15,7 +15,13 @@ def test_parse_sequences_lists_and_ranges():
 @pytest.mark.parametrize(
     "spec, message",
     [
-        ("00,x", "sequence selection '00,x': 'x' is not a sequence number or range; use a list and ranges of KITTI sequence numbers such as 00,07 or 00-10"),
+        (
+            "00,x",
+            (
+                "sequence selection '00,x': 'x' is not a sequence number or range; "
+                "use a list and ranges of KITTI sequence numbers such as 00,07 or 00-10"
+            ),
+        ),
         ("07-03", "sequence selection '07-03': range '07-03' runs backwards; write it as 03-07"),
     ],
 )
@@ -89,7 +95,8 @@ def test_calib_without_tr_real(kitti_bad):
     with pytest.raises(InvalidDatasetError) as exc:
         open_kitti(root)
     assert str(exc.value) == (
-        f"{root}/sequences/00/calib.txt has no 'Tr:' line; use the calibration files of the KITTI odometry calib archive"
+        f"{root}/sequences/00/calib.txt has no 'Tr:' line; "
+        "use the calibration files of the KITTI odometry calib archive"
     )
 
 

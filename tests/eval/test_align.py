@@ -74,7 +74,9 @@ def test_anchored_and_window_ape_are_invariant_to_a_common_rigid_motion(axis, an
     rng = np.random.default_rng(seed)
     gt = chain(30, step_m=1.0, yaw_rad=0.05)
     noise = np.stack([random_se3(rng, scale=0.1) for _ in range(30)])
-    est = chain(30, step_m=1.05, yaw_rad=0.04) @ np.stack([make_se3(rotation_about_axis(n[:3, 0], 0.01), n[:3, 3]) for n in noise])
+    est = chain(30, step_m=1.05, yaw_rad=0.04) @ np.stack(
+        [make_se3(rotation_about_axis(n[:3, 0], 0.01), n[:3, 3]) for n in noise]
+    )
     T = make_se3(rotation_about_axis(np.array(axis), np.array(angle)), np.array(trans))
     t0, r0 = ape_errors(align_origin(est, gt), gt)
     t1, r1 = ape_errors(align_origin(T @ est, T @ gt), T @ gt)

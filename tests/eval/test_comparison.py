@@ -16,9 +16,17 @@ from hapose.eval.comparison import (
 def report(method, seqs, *, window=10, params=None, est_dir="/runs/x", protocol="windows"):
     """An ``hapose evaluate --json`` report with only what the comparison reads."""
     return {
-        "est_dir": est_dir, "method": method, "method_parameters": params or {}, "protocol": protocol, "window": window,
+        "est_dir": est_dir,
+        "method": method,
+        "method_parameters": params or {},
+        "protocol": protocol,
+        "window": window,
         "sequences": [
-            {"name": n, "seconds_per_window": s, "windows": {"count": k, "mean_translation_m": t, "mean_rotation_rad": r}}
+            {
+                "name": n,
+                "seconds_per_window": s,
+                "windows": {"count": k, "mean_translation_m": t, "mean_rotation_rad": r},
+            }
             for n, (k, t, r, s) in seqs.items()
         ],
     }
@@ -41,13 +49,20 @@ def test_markdown_table(three):
     md = comparison_markdown(build_comparison(three))
     caption, table = md.split("\n\n")
     assert caption.startswith("Mean window APE over windows of 10 scans (translation m, rotation rad;")
-    assert caption.endswith("best per column in bold. 'all' pools the windows of sequences 00; its s/window is their mean.")
+    assert caption.endswith(
+        "best per column in bold. 'all' pools the windows of sequences 00; its s/window is their mean."
+    )
     assert table.splitlines() == [
-        ("| method | 00 t (m) | 00 r (rad) | 00 s/window | 07 t (m) | 07 r (rad) | 07 s/window "
-         "| all t (m) | all r (rad) | all s/window |"),
+        (
+            "| method | 00 t (m) | 00 r (rad) | 00 s/window | 07 t (m) | 07 r (rad) | 07 s/window "
+            "| all t (m) | all r (rad) | all s/window |"
+        ),
         "|:---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         "| kiss-icp | 0.1234 | **0.00100** | 0.500 | **0.2000** | 0.00300 | - | 0.1234 | **0.00100** | 0.500 |",
-        "| open3d-multiway | **0.1000** | 0.00200 | 2.00 | 0.3000 | **0.00100** | **1.00** | **0.1000** | 0.00200 | 2.00 |",
+        (
+            "| open3d-multiway | **0.1000** | 0.00200 | 2.00 | 0.3000 | **0.00100** | **1.00** "
+            "| **0.1000** | 0.00200 | 2.00 |"
+        ),
         "| hapose-cpu | 0.1500 | **0.00100** | **0.001** | - | - | - | 0.1500 | **0.00100** | **0.001** |",
     ]
 
@@ -67,8 +82,18 @@ def test_time_formats():
     from hapose.eval.comparison import format_value
 
     assert [format_value("s", x) for x in (0.000412, 0.0123, 0.5, 1.98, 75.3, 180.4)] == [
-        "0.000412", "0.012", "0.500", "1.98", "75.30", "180"]
-    assert (format_value("t", 0.04461), format_value("r", 0.002468), format_value("t", None)) == ("0.0446", "0.00247", "-")
+        "0.000412",
+        "0.012",
+        "0.500",
+        "1.98",
+        "75.30",
+        "180",
+    ]
+    assert (format_value("t", 0.04461), format_value("r", 0.002468), format_value("t", None)) == (
+        "0.0446",
+        "0.00247",
+        "-",
+    )
 
 
 def test_no_timing_no_time_columns():
@@ -96,7 +121,10 @@ def test_bad_reports():
     b = ev("b.json", "b", {"00": (3, 0.1, 0.01, None)}, window=5)
     with pytest.raises(ConfigError) as e:
         build_comparison([a, b])
-    assert str(e.value) == "a.json evaluated windows of 10 scans but b.json of 5; compare evaluations made with one --window"
+    assert (
+        str(e.value)
+        == "a.json evaluated windows of 10 scans but b.json of 5; compare evaluations made with one --window"
+    )
     with pytest.raises(InvalidDatasetError) as e:
         ev("s.json", "a", {"00": (3, 0.1, 0.01, None)}, protocol="sequence")
     assert str(e.value) == (

@@ -84,7 +84,9 @@ def test_bad_protocol_options():
 
 def test_table_and_json_of_two_sequences():
     seqs = [
-        evaluate_sequence(name, chain(1200, step_m=1.0, yaw_rad=0.002), chain(1200, step_m=1.01, yaw_rad=0.0021), protocol="all")
+        evaluate_sequence(
+            name, chain(1200, step_m=1.0, yaw_rad=0.002), chain(1200, step_m=1.01, yaw_rad=0.0021), protocol="all"
+        )
         for name in ("00", "05")
     ]
     seqs[1].seconds_per_window = 0.0123
@@ -98,7 +100,9 @@ def test_table_and_json_of_two_sequences():
     assert [s["name"] for s in d["sequences"]] == ["00", "05"]
     s0 = d["sequences"][0]
     assert s0["windows"]["count"] == 100 and len(s0["windows"]["per_window"]) == 100
-    assert s0["ape_anchored"]["rotation_deg"]["rmse"] == pytest.approx(np.degrees(s0["ape_anchored"]["rotation_rad"]["rmse"]))
+    assert s0["ape_anchored"]["rotation_deg"]["rmse"] == pytest.approx(
+        np.degrees(s0["ape_anchored"]["rotation_rad"]["rmse"])
+    )
     assert set(s0["kitti"]["per_length"]) == {"100", "200", "300", "400", "500", "600", "700", "800"}
     # Pooled over both sequences' segments, which are identical here.
     assert d["summary"]["t_rel_percent"] == pytest.approx(s0["kitti"]["t_rel_percent"])
@@ -120,9 +124,23 @@ def test_training_curve_png(tmp_path):
 
     from hapose.eval.plots import plot_training
 
-    lines = [{"event": "train", "step": s, "loss": 1.0 / s, "loss_translation": 0.9 / s, "loss_rotation": 0.1 / s} for s in range(1, 50)]
-    lines += [{"event": "val", "step": s, "ape_t": 1.0 / s, "ape_r": 0.01 / s, "identity_ape_t": 2.0, "identity_ape_r": 0.02,
-               "mean_motion_ape_t": 0.5, "mean_motion_ape_r": 0.01} for s in (10, 20, 40)]
+    lines = [
+        {"event": "train", "step": s, "loss": 1.0 / s, "loss_translation": 0.9 / s, "loss_rotation": 0.1 / s}
+        for s in range(1, 50)
+    ]
+    lines += [
+        {
+            "event": "val",
+            "step": s,
+            "ape_t": 1.0 / s,
+            "ape_r": 0.01 / s,
+            "identity_ape_t": 2.0,
+            "identity_ape_r": 0.02,
+            "mean_motion_ape_t": 0.5,
+            "mean_motion_ape_r": 0.01,
+        }
+        for s in (10, 20, 40)
+    ]
     metrics = tmp_path / "metrics.jsonl"
     metrics.write_text("\n".join(json.dumps(e) for e in lines) + "\n")
     png = plot_training(metrics, tmp_path / "curve.png")
@@ -136,13 +154,28 @@ def test_training_curve_adds_a_turning_windows_panel(tmp_path):
     from hapose.eval.plots import plot_training
 
     split = {"windows": 3, "ape_t": 1.0, "ape_r": 0.05, "identity_ape_t": 2.0, "identity_ape_r": 0.15}
-    base = {"event": "val", "ape_t": 1.0, "ape_r": 0.01, "identity_ape_t": 2.0, "identity_ape_r": 0.02,
-            "mean_motion_ape_t": 0.5, "mean_motion_ape_r": 0.01}
-    lines = [{"event": "train", "step": s, "loss": 1.0 / s, "loss_translation": 0.9 / s, "loss_rotation": 0.1 / s} for s in range(1, 50)]
+    base = {
+        "event": "val",
+        "ape_t": 1.0,
+        "ape_r": 0.01,
+        "identity_ape_t": 2.0,
+        "identity_ape_r": 0.02,
+        "mean_motion_ape_t": 0.5,
+        "mean_motion_ape_r": 0.01,
+    }
+    lines = [
+        {"event": "train", "step": s, "loss": 1.0 / s, "loss_translation": 0.9 / s, "loss_rotation": 0.1 / s}
+        for s in range(1, 50)
+    ]
     widths = []
-    for name, extra in (("plain", {}), ("turns", {"turning": split, "straight": {**split, "windows": 7, "ape_r": 0.004}})):
+    for name, extra in (
+        ("plain", {}),
+        ("turns", {"turning": split, "straight": {**split, "windows": 7, "ape_r": 0.004}}),
+    ):
         metrics = tmp_path / f"{name}.jsonl"
-        metrics.write_text("\n".join(json.dumps(e) for e in lines + [{**base, "step": s, **extra} for s in (10, 20, 40)]) + "\n")
+        metrics.write_text(
+            "\n".join(json.dumps(e) for e in lines + [{**base, "step": s, **extra} for s in (10, 20, 40)]) + "\n"
+        )
         png = plot_training(metrics, tmp_path / f"{name}.png", dpi=100).read_bytes()
         widths.append(struct.unpack(">I", png[16:20])[0])  # IHDR width
     assert widths == [1500, 2000]  # three panels of 5 in, then a fourth for the turning windows

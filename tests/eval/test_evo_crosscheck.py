@@ -25,9 +25,16 @@ evo_metrics = pytest.importorskip("evo.core.metrics", reason="evo is not install
 from evo.core.metrics import APE, RPE, PoseRelation, StatisticsType, Unit  # noqa: E402
 from evo.tools import file_interface  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not GT.is_file(), reason=f"KITTI metadata not found at {KITTI_META} (set HAPOSE_KITTI_META)")
+pytestmark = pytest.mark.skipif(
+    not GT.is_file(), reason=f"KITTI metadata not found at {KITTI_META} (set HAPOSE_KITTI_META)"
+)
 
-STATS = {"rmse": StatisticsType.rmse, "mean": StatisticsType.mean, "median": StatisticsType.median, "max": StatisticsType.max}
+STATS = {
+    "rmse": StatisticsType.rmse,
+    "mean": StatisticsType.mean,
+    "median": StatisticsType.median,
+    "max": StatisticsType.max,
+}
 RELATIONS = {"translation_m": PoseRelation.translation_part, "rotation_rad": PoseRelation.rotation_angle_rad}
 
 

@@ -159,7 +159,9 @@ def test_kitti_segments_match_a_literal_port_of_the_devkit():
     rng = np.random.default_rng(3)
     steps = [make_se3(rotation_about_axis(np.array([0.0, 1.0, 0.0]), np.array(y)), np.array([0.0, 0.0, s]))
              for y, s in zip(rng.normal(0, 0.02, 1000), rng.uniform(0.5, 1.2, 1000))]
-    noise = [make_se3(rotation_about_axis(rng.normal(size=3), np.array(0.002)), rng.normal(0, 0.01, 3)) for _ in range(1000)]
+    noise = [
+        make_se3(rotation_about_axis(rng.normal(size=3), np.array(0.002)), rng.normal(0, 0.01, 3)) for _ in range(1000)
+    ]
     gt, est = [np.eye(4)], [np.eye(4)]
     for S, N in zip(steps[:-1], noise):
         gt.append(gt[-1] @ S)

@@ -83,7 +83,9 @@ def test_rotation_about_a_tiny_axis_stays_orthonormal():
     # hypothesis found it: the squared norm of a 2.5e-161 axis is a denormal, and normalising by
     # its square root left the axis 3e-4 off unit length
     R = rotation_about_axis(np.array([2.46701924e-161, 0.0, 0.0]), 1.0)
-    np.testing.assert_allclose(R, [[1, 0, 0], [0, np.cos(1.0), -np.sin(1.0)], [0, np.sin(1.0), np.cos(1.0)]], atol=1e-15)
+    np.testing.assert_allclose(
+        R, [[1, 0, 0], [0, np.cos(1.0), -np.sin(1.0)], [0, np.sin(1.0), np.cos(1.0)]], atol=1e-15
+    )
 
 
 def test_is_rigid_rejects_scaled_reflected_and_bad_last_row():

@@ -33,7 +33,12 @@ def test_legacy_checkpoints_load_with_their_options_in_sections():
     assert (other.attention.top_s, other.attention.scan_attention, other.attention.dropout) == (2, "full", 0.1)
     assert other.decoder.rotation == "9d"
     e = other.extensions
-    assert (e.cross_scan.reference, e.cross_scan.k, e.cross_scan.scale, e.cross_scan.reference_points) == ("first", 2, 3.0, 0)
+    assert (e.cross_scan.reference, e.cross_scan.k, e.cross_scan.scale, e.cross_scan.reference_points) == (
+        "first",
+        2,
+        3.0,
+        0,
+    )
     assert e.decoder_difference.scale == 5.0 and (e.first_graph, e.encoder_norm) == ("xyz", "point")
     assert other.reference_points == 0 and cfg.reference_points == 256
 
@@ -47,50 +52,115 @@ def test_legacy_checkpoints_predict_the_poses_they_predicted(sample_store, tmp_p
 
     expected = np.load(LEGACY / "expected_poses.npz")[f"{name}_{stitch}"]
     out = tmp_path / "pred"
-    run_predict(sample_store, LEGACY / f"{name}.pt", out, sequences=["07"], num_workers=0, progress=False,
-                config=PredictConfig(window=5, stride=2, stitch=stitch, device="cpu"))
+    run_predict(
+        sample_store,
+        LEGACY / f"{name}.pt",
+        out,
+        sequences=["07"],
+        num_workers=0,
+        progress=False,
+        config=PredictConfig(window=5, stride=2, stitch=stitch, device="cpu"),
+    )
     got = read_kitti_poses(out / "07.txt")
     assert np.abs(expected[1:, :3, 3]).max() > 0.05  # the networks predict motion, not the identity
     np.testing.assert_allclose(got, expected, atol=1e-6, rtol=0)
 
 
 def test_flat_config_translation_covers_every_flat_key():
-    flat = {"num_points": 64, "sample_range": 20.0, "sampling": "farthest", "sampling_pool": 3, "sampling_voxel": 2.5,
-            "window": 6, "use_reflectance": True, "xyz_scale": 10.0, "normal_lift": [8, 16], "dgcnn_k": 8,
-            "first_graph": "xyz", "encoder_norm": "none", "cross_scan": "first", "cross_k": 3, "cross_channels": 16,
-            "cross_scale": 1.5, "cross_points": 128, "dgcnn_channels": [16, 32], "embed_dim": 32, "point_heads": 2,
-            "point_layers": 1, "point_ff": 64, "mean_pool": True, "top_s": 2, "scan_heads": 2, "scan_layers": 1,
-            "scan_ff": 64, "scan_attention": "full", "decoder_hidden": [32, 16], "decoder_difference": True,
-            "difference_scale": 4.0, "decoder_steps": "incremental", "rotation": "9d", "translation_scale": 5.0,
-            "dropout": 0.2}
+    flat = {
+        "num_points": 64,
+        "sample_range": 20.0,
+        "sampling": "farthest",
+        "sampling_pool": 3,
+        "sampling_voxel": 2.5,
+        "window": 6,
+        "use_reflectance": True,
+        "xyz_scale": 10.0,
+        "normal_lift": [8, 16],
+        "dgcnn_k": 8,
+        "first_graph": "xyz",
+        "encoder_norm": "none",
+        "cross_scan": "first",
+        "cross_k": 3,
+        "cross_channels": 16,
+        "cross_scale": 1.5,
+        "cross_points": 128,
+        "dgcnn_channels": [16, 32],
+        "embed_dim": 32,
+        "point_heads": 2,
+        "point_layers": 1,
+        "point_ff": 64,
+        "mean_pool": True,
+        "top_s": 2,
+        "scan_heads": 2,
+        "scan_layers": 1,
+        "scan_ff": 64,
+        "scan_attention": "full",
+        "decoder_hidden": [32, 16],
+        "decoder_difference": True,
+        "difference_scale": 4.0,
+        "decoder_steps": "incremental",
+        "rotation": "9d",
+        "translation_scale": 5.0,
+        "dropout": 0.2,
+    }
     assert is_flat_config(flat) and not is_flat_config(ModelConfig().model_dump(mode="json"))
     cfg = ModelConfig.model_validate(from_flat_config(flat))
     assert cfg.model_dump(mode="json") == {
         "window": 6,
         "sampling": {"num_points": 64, "method": "farthest", "pool": 3, "voxel": 2.5, "max_range": 20.0},
-        "encoder": {"use_reflectance": True, "xyz_scale": 10.0, "normal_lift": [8, 16], "k": 8, "channels": [16, 32],
-                    "embed_dim": 32},
-        "attention": {"point_heads": 2, "point_layers": 1, "point_ff": 64, "top_s": 2, "scan_heads": 2,
-                      "scan_layers": 1, "scan_ff": 64, "scan_attention": "full", "dropout": 0.2},
+        "encoder": {
+            "use_reflectance": True,
+            "xyz_scale": 10.0,
+            "normal_lift": [8, 16],
+            "k": 8,
+            "channels": [16, 32],
+            "embed_dim": 32,
+        },
+        "attention": {
+            "point_heads": 2,
+            "point_layers": 1,
+            "point_ff": 64,
+            "top_s": 2,
+            "scan_heads": 2,
+            "scan_layers": 1,
+            "scan_ff": 64,
+            "scan_attention": "full",
+            "dropout": 0.2,
+        },
         "decoder": {"hidden": [32, 16], "rotation": "9d", "translation_scale": 5.0},
-        "extensions": {"cross_scan": {"reference": "first", "k": 3, "channels": 16, "scale": 1.5, "reference_points": 128},
-                       "mean_pool": True, "decoder_steps": "incremental", "decoder_difference": {"scale": 4.0},
-                       "first_graph": "xyz", "encoder_norm": "none"},
+        "extensions": {
+            "cross_scan": {"reference": "first", "k": 3, "channels": 16, "scale": 1.5, "reference_points": 128},
+            "mean_pool": True,
+            "decoder_steps": "incremental",
+            "decoder_difference": {"scale": 4.0},
+            "first_graph": "xyz",
+            "encoder_norm": "none",
+        },
     }
     # The flat defaults: the paper's network, no extension.
-    assert ModelConfig.model_validate(from_flat_config({"cross_scan": "none", "decoder_difference": False})) == ModelConfig()
+    assert (
+        ModelConfig.model_validate(from_flat_config({"cross_scan": "none", "decoder_difference": False}))
+        == ModelConfig()
+    )
 
 
 def test_a_written_checkpoint_reads_back(tmp_path):
-    cfg = ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 4, "channels": [8], "embed_dim": 16,
-                                                                                   "normal_lift": [4, 4]},
-                                      "attention": {"point_layers": 0, "scan_layers": 1, "scan_ff": 16, "scan_heads": 2,
-                                                    "point_heads": 2},
-                                      "decoder": {"hidden": [8, 8]}, "window": 3})
+    cfg = ModelConfig.model_validate(
+        {
+            "sampling": {"num_points": 32},
+            "encoder": {"k": 4, "channels": [8], "embed_dim": 16, "normal_lift": [4, 4]},
+            "attention": {"point_layers": 0, "scan_layers": 1, "scan_ff": 16, "scan_heads": 2, "point_heads": 2},
+            "decoder": {"hidden": [8, 8]},
+            "window": 3,
+        }
+    )
     torch.manual_seed(0)
     net = HAPoseNet(cfg)
-    path = write_checkpoint(tmp_path / "a.pt", {"config": {"model": cfg.model_dump(mode="json")}, "step": 7,
-                                                 "model": net.state_dict(), "ema": None})
+    path = write_checkpoint(
+        tmp_path / "a.pt",
+        {"config": {"model": cfg.model_dump(mode="json")}, "step": 7, "model": net.state_dict(), "ema": None},
+    )
     assert not (tmp_path / "a.pt.tmp").exists()
     ckpt = read_checkpoint(path)
     assert ckpt["format"] == "hapose-checkpoint" and ckpt["format_version"] == FORMAT_VERSION
@@ -116,10 +186,15 @@ def test_checkpoint_errors(tmp_path):
     torch.save({"format": "hapose-checkpoint", "format_version": 99}, tmp_path / "new.pt")
     with pytest.raises(CheckpointError) as exc:
         read_checkpoint(tmp_path / "new.pt")
-    assert str(exc.value) == f"{tmp_path / 'new.pt'} has checkpoint format 99; this hapose reads up to 2: upgrade hapose"
-    torch.save({"format": "hapose-checkpoint", "format_version": 2, "config": {"model": {"encoder": {"k": 0}}}},
-               tmp_path / "bad.pt")
+    assert (
+        str(exc.value) == f"{tmp_path / 'new.pt'} has checkpoint format 99; this hapose reads up to 2: upgrade hapose"
+    )
+    torch.save(
+        {"format": "hapose-checkpoint", "format_version": 2, "config": {"model": {"encoder": {"k": 0}}}},
+        tmp_path / "bad.pt",
+    )
     with pytest.raises(CheckpointError) as exc:
         read_checkpoint(tmp_path / "bad.pt")
-    assert str(exc.value) == (f"{tmp_path / 'bad.pt'}: model config: encoder.k: "
-                              "Input should be greater than or equal to 1")
+    assert str(exc.value) == (
+        f"{tmp_path / 'bad.pt'}: model config: encoder.k: Input should be greater than or equal to 1"
+    )

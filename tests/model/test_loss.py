@@ -35,7 +35,9 @@ def test_pairs():
 
 
 def test_zero_for_the_truth_with_finite_gradients():
-    gt = window(torch.eye(4, dtype=torch.float64), se3([0, 0, 1], 0.2, [1.0, 0.1, 0]), se3([0, 1, 0], 0.1, [2.0, 0.3, 0.1]))
+    gt = window(
+        torch.eye(4, dtype=torch.float64), se3([0, 0, 1], 0.2, [1.0, 0.1, 0]), se3([0, 1, 0], 0.1, [2.0, 0.3, 0.1])
+    )
     pred = gt.clone().requires_grad_(True)
     loss, parts = pose_loss(pred, gt)
     assert parts["translation"] == pytest.approx(0.0, abs=1e-12)

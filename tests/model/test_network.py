@@ -151,7 +151,9 @@ def test_edgeconv_builds_its_graph_on_what_it_is_given():
     layer = EdgeConv(5, 7, k=3).eval()
     x = torch.randn(2, 5, 16)
     xyz = torch.randn(2, 3, 16) * 10
-    W = torch.cat([layer.neighbour.weight[:, :, 0], layer.centre.weight[:, :, 0] + layer.neighbour.weight[:, :, 0]], dim=1)
+    W = torch.cat(
+        [layer.neighbour.weight[:, :, 0], layer.centre.weight[:, :, 0] + layer.neighbour.weight[:, :, 0]], dim=1
+    )
     ref = layer.post(torch.einsum("oc,ncmk->nomk", W, edge_features(x, knn(xyz, 3)))).max(dim=-1).values
     torch.testing.assert_close(layer(x, xyz), ref, atol=1e-5, rtol=1e-5)
     assert not torch.allclose(layer(x), ref)
@@ -167,7 +169,7 @@ def test_first_graph_on_xyz_sees_spatial_neighbours_only_in_the_first_layer():
     for graph in ("features", "xyz"):
         encoder = ext(first_graph=graph).encoder
         seen = []
-        hook = encoder.edges[0].register_forward_hook(lambda m, args, out: seen.append(args))
+        hook = encoder.edges[0].register_forward_hook(lambda m, args, out, seen=seen: seen.append(args))
         for scan in (a, b):
             encoder(scan[None])
         hook.remove()
@@ -271,7 +273,9 @@ def test_a_denser_cross_scan_reference():
     assert n(x, ref).shape == (2, 6, 4, 4)
     # without reference rows a scan's own input is its reference
     torch.testing.assert_close(n.scan_features(x)[1], n.scan_features(x, x)[1])
-    with pytest.raises(ValueError, match="extensions.cross_scan.reference_points 32 is fewer than sampling.num_points 64"):
+    with pytest.raises(
+        ValueError, match="extensions.cross_scan.reference_points 32 is fewer than sampling.num_points 64"
+    ):
         config(extensions={"cross_scan": {"reference_points": 32}})
 
 

@@ -66,14 +66,18 @@ def test_voxel_sampling_takes_cell_means():
 
 def test_voxel_sampling_keeps_the_same_cells_as_the_scan_changes():
     rng = np.random.default_rng(4)
-    pts = np.c_[rng.uniform(-60, 60, (400, 2)), rng.uniform(0, 3, 400), np.tile([0, 0, 1.0], (400, 1))].astype(np.float32)
+    pts = np.c_[rng.uniform(-60, 60, (400, 2)), rng.uniform(0, 3, 400), np.tile([0, 0, 1.0], (400, 1))].astype(
+        np.float32
+    )
     kept = voxel_sample(pts, 64, 3.0)
     np.testing.assert_array_equal(voxel_sample(pts, 64, 3.0), kept)  # no randomness
     cells = lambda q: {tuple(c) for c in np.floor(q[:, :3] / 3.0).astype(int)}  # noqa: E731
     assert len(cells(kept)) == 64
     # rows of cells that were not kept can come and go: the kept cells stay the same
-    gone = ~np.isin(np.floor(pts[:, :3] / 3.0).astype(int).view([("", int)] * 3).ravel(),
-                    np.array(sorted(cells(kept))).view([("", int)] * 3).ravel())
+    gone = ~np.isin(
+        np.floor(pts[:, :3] / 3.0).astype(int).view([("", int)] * 3).ravel(),
+        np.array(sorted(cells(kept))).view([("", int)] * 3).ravel(),
+    )
     assert gone.sum() > 100
     np.testing.assert_array_equal(voxel_sample(pts[~gone | (np.arange(400) % 2 == 0)], 64, 3.0), kept)
     assert cells(sample_points(pts, 64, rng, method="voxel", voxel=3.0)) == cells(kept)
@@ -113,10 +117,13 @@ def test_a_lead_keeps_the_first_rows_a_sample_of_their_own():
 
 def test_the_sampler_of_a_model_with_a_denser_reference_splits_one_sampling():
     rng = np.random.default_rng(2)
-    scans = [np.c_[rng.uniform(-30, 30, (500, 3)), np.tile([0, 0, 1.0], (500, 1)), rng.uniform(0, 1, 500)].astype(np.float32)
-             for _ in range(3)]
-    cfg = ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8},
-                                      "extensions": {"cross_scan": {"reference_points": 128}}})
+    scans = [
+        np.c_[rng.uniform(-30, 30, (500, 3)), np.tile([0, 0, 1.0], (500, 1)), rng.uniform(0, 1, 500)].astype(np.float32)
+        for _ in range(3)
+    ]
+    cfg = ModelConfig.model_validate(
+        {"sampling": {"num_points": 32}, "encoder": {"k": 8}, "extensions": {"cross_scan": {"reference_points": 128}}}
+    )
     sampler = ScanSampler(cfg)
     out = sampler.sample(scans, np.random.default_rng(7))
     assert out.points.shape == (3, 32, 6) and out.reference.shape == (3, 128, 6)
@@ -125,12 +132,16 @@ def test_the_sampler_of_a_model_with_a_denser_reference_splits_one_sampling():
     np.testing.assert_array_equal(out.points, out.reference[:, :32])
     # without a denser reference (or without cross-scan edges) no reference rows are sampled
     for ext in ({"cross_scan": {}}, {}):
-        plain = ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8},
-                                                        "extensions": ext}))
+        plain = ScanSampler(
+            ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8}, "extensions": ext})
+        )
         got = plain.sample(scans, np.random.default_rng(7))
         assert got.reference is None and got.points.shape == (3, 32, 6)
-        np.testing.assert_array_equal(got.points, np.stack(sample_scans([s[:, :6] for s in scans], 32,
-                                                                        np.random.default_rng(7))))
+        np.testing.assert_array_equal(
+            got.points, np.stack(sample_scans([s[:, :6] for s in scans], 32, np.random.default_rng(7)))
+        )
     # reflectance is read when the encoder takes it
-    refl = ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8, "use_reflectance": True}}))
+    refl = ScanSampler(
+        ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8, "use_reflectance": True}})
+    )
     assert refl.sample(scans, rng).points.shape == (3, 32, 7)

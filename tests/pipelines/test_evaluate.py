@@ -5,14 +5,11 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from drives import chain
 
 from hapose.errors import DatasetNotFoundError, InvalidDatasetError
 from hapose.pipelines.evaluate import run_evaluate, select_sequences
 from hapose.trajectories import write_kitti_poses
-
-
 
 
 @pytest.fixture
@@ -40,7 +37,9 @@ def test_asked_sequence_missing_on_one_side(dirs):
     assert str(exc.value) == (
         f"{est}/07.txt does not exist; {est} holds sequences 00, 05, 09; ask for those with --sequences"
     )
-    with pytest.raises(DatasetNotFoundError, match=f"{root}/poses/09.txt does not exist; {root}/poses holds sequences 00, 05, 07"):
+    with pytest.raises(
+        DatasetNotFoundError, match=f"{root}/poses/09.txt does not exist; {root}/poses holds sequences 00, 05, 07"
+    ):
         select_sequences(root, est, "09")
 
 
@@ -56,7 +55,12 @@ def test_run_evaluate_writes_json_and_plots(dirs, tmp_path):
     assert d["protocol"] == "all" and d["gt_dir"] == str(root / "poses")
     assert d["sequences"][1]["windows"]["count"] == 31
     assert [p.name for p in out.parent.iterdir()] == ["eval.json"]  # no temporary left behind
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["00_errors.png", "00_top.png", "05_errors.png", "05_top.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+        "00_errors.png",
+        "00_top.png",
+        "05_errors.png",
+        "05_top.png",
+    ]
 
 
 def test_bad_run_json_is_ignored(dirs):
@@ -77,10 +81,15 @@ def test_nothing_is_written_when_an_input_is_bad(dirs, tmp_path):
 
 def test_method_and_parameters_come_from_run_json(dirs, tmp_path):
     root, est = dirs
-    (est / "run.json").write_text(json.dumps({
-        "method": "open3d-multiway", "parameters": {"voxel_size": 0.5, "window": 10},
-        "sequences": {"00": {"seconds_per_window": 12.5}, "05": {"seconds_per_window": 11.0}},
-    }))
+    (est / "run.json").write_text(
+        json.dumps(
+            {
+                "method": "open3d-multiway",
+                "parameters": {"voxel_size": 0.5, "window": 10},
+                "sequences": {"00": {"seconds_per_window": 12.5}, "05": {"seconds_per_window": 11.0}},
+            }
+        )
+    )
     report = run_evaluate(root, est, json_path=tmp_path / "e.json")
     assert report.method == "open3d-multiway" and report.method_parameters == {"voxel_size": 0.5, "window": 10}
     d = json.loads((tmp_path / "e.json").read_text())

@@ -36,21 +36,48 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
     assert T.shape == (11, 4, 4) and np.array_equal(T[0], np.eye(4))
     run = json.loads((out / "run.json").read_text())
     assert run["checkpoint_sha256"].startswith("sha256:") and run["checkpoint_step"] == 2
-    assert run["parameters"] == {"window": 4, "stride": 3, "batch_size": 3, "device": "cpu", "stitch": "chain", "seed": 0,
-                                 "sampling": {"num_points": 32, "method": "random", "pool": 4, "voxel": 3.0,
-                                              "max_range": None, "reference_points": 1024}}
+    assert run["parameters"] == {
+        "window": 4,
+        "stride": 3,
+        "batch_size": 3,
+        "device": "cpu",
+        "stitch": "chain",
+        "seed": 0,
+        "sampling": {
+            "num_points": 32,
+            "method": "random",
+            "pool": 4,
+            "voxel": 3.0,
+            "max_range": None,
+            "reference_points": 1024,
+        },
+    }
     assert run["method"] == "hapose" and run["frame"].startswith("KITTI camera 0: ")
     assert run["sequences"]["00"]["windows"] == 4  # starts 0, 3, 6, 7
     assert run["store_fingerprint"] == run["trained_on_store"]
     assert report.scans == 21
     # Same inputs, same bytes.
-    run_predict(sample_store, tiny_checkpoint, tmp_path / "again", sequences=["00", "07"], config=PredictConfig(batch_size=3),
-                num_workers=0, progress=False)
+    run_predict(
+        sample_store,
+        tiny_checkpoint,
+        tmp_path / "again",
+        sequences=["00", "07"],
+        config=PredictConfig(batch_size=3),
+        num_workers=0,
+        progress=False,
+    )
     assert (tmp_path / "again" / "00.txt").read_bytes() == (out / "00.txt").read_bytes()
     # Other batches, the same poses: the sampled points depend on the window, not on its batch (the
     # bytes may differ in the last digits, as CPU kernels sum batches of other shapes in another order).
-    run_predict(sample_store, tiny_checkpoint, tmp_path / "b2", sequences=["00"], config=PredictConfig(batch_size=2),
-                num_workers=0, progress=False)
+    run_predict(
+        sample_store,
+        tiny_checkpoint,
+        tmp_path / "b2",
+        sequences=["00"],
+        config=PredictConfig(batch_size=2),
+        num_workers=0,
+        progress=False,
+    )
     np.testing.assert_allclose(read_kitti_poses(tmp_path / "b2" / "00.txt"), T, atol=1e-6)
 
 

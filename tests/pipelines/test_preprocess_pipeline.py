@@ -81,7 +81,9 @@ def test_sigkill_then_resume_gives_the_uninterrupted_store(kitti_sample, tmp_pat
         return c
 
     killed = tmp_path / "killed"
-    proc = subprocess.Popen(run(killed), env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        run(killed), env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if any(killed.glob("*/shard_done/c/*")):

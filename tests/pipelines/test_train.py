@@ -75,7 +75,10 @@ def test_a_flat_model_key_names_its_new_place(tmp_path):
     old.write_text("model:\n  num_points: 512\n")
     with pytest.raises(ConfigError) as exc:
         load_run_config("cpu", old)
-    assert str(exc.value) == f"{old}: model.num_points is now model.sampling.num_points (the model config has sections; see docs/training.md)"
+    assert str(exc.value) == (
+        f"{old}: model.num_points is now model.sampling.num_points "
+        "(the model config has sections; see docs/training.md)"
+    )
     old.write_text("model:\n  cross_points: 512\n")
     with pytest.raises(ConfigError, match=r"model.cross_points is now model.extensions.cross_scan.reference_points"):
         load_run_config("cpu", old)
@@ -114,7 +117,9 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
     assert [e["step"] for e in events if e["event"] == "train"] == [1, 2, 3, 4]
     vals = [e for e in events if e["event"] == "val"]
     assert [v["step"] for v in vals] == [2, 4] and vals[0]["windows"] == 2
-    assert {"ape_t", "ape_r", "identity_ape_t", "identity_ape_r", "mean_motion_ape_t", "mean_motion_ape_r"} <= set(vals[0])
+    assert {"ape_t", "ape_r", "identity_ape_t", "identity_ape_r", "mean_motion_ape_t", "mean_motion_ape_r"} <= set(
+        vals[0]
+    )
     assert sorted(p.name for p in (full / "checkpoints").iterdir()) == ["last.pt", "step_0000002.pt", "step_0000004.pt"]
 
     # An interrupted run: only the step-2 checkpoint made it. Resuming must land on the same weights,
@@ -182,17 +187,22 @@ def test_bad_inputs(sample_store, tmp_path):
     with pytest.raises(StoreError) as exc:
         run_train(sample_store, tmp_path / "r", tiny(val_sequences=["09"]), progress=False)
     assert str(exc.value) == f"validation sequence 09 is not in {sample_store}; it holds: 00, 03, 05, 07"
-    big = load_run_config("cpu", overrides={"model": {**TINY_MODEL, "window": 12}, "train": {"steps": 1, "num_workers": 0}})
+    big = load_run_config(
+        "cpu", overrides={"model": {**TINY_MODEL, "window": 12}, "train": {"steps": 1, "num_workers": 0}}
+    )
     with pytest.raises(StoreError) as exc:
         run_train(sample_store, tmp_path / "r", big, progress=False)
     assert str(exc.value) == (
-        f"no training sequence of {sample_store} has 12 consecutive valid scans for a window of 12 (longest: 00 with 11 scans)"
+        f"no training sequence of {sample_store} has 12 consecutive valid scans for a window of 12 "
+        "(longest: 00 with 11 scans)"
     )
     with pytest.raises(StoreError) as exc:
         run_train(sample_store, tmp_path / "r", tiny(val_sequences=["00", "03", "05", "07"]), progress=False)
     assert str(exc.value) == f"every sequence of {sample_store} is held out for validation; nothing is left to train on"
     with pytest.raises(HaposeError) as exc:
-        run_train(sample_store, tmp_path / "r", tiny(device="cuda"), progress=False) if not torch.cuda.is_available() else None
+        run_train(
+            sample_store, tmp_path / "r", tiny(device="cuda"), progress=False
+        ) if not torch.cuda.is_available() else None
     assert str(exc.value) == "--device cuda asked but torch sees no CUDA device; use --device cpu"
 
 
@@ -212,7 +222,10 @@ def test_a_run_from_before_the_config_sections_resumes(sample_store, tmp_path):
     ckpt = read_checkpoint(legacy)
     report = run_train(sample_store, run, RunConfig.model_validate(ckpt["config"]), resume=True, progress=False)
     assert report.steps == 3
-    assert yaml.safe_load((run / "config.yaml").read_text())["model"]["extensions"]["cross_scan"]["reference_points"] == 256
+    assert (
+        yaml.safe_load((run / "config.yaml").read_text())["model"]["extensions"]["cross_scan"]["reference_points"]
+        == 256
+    )
     assert filecmp.cmp(legacy, run / "checkpoints" / "last.pt", shallow=False)
 
 
@@ -232,10 +245,25 @@ def test_overfits_one_real_window(sample_store, tmp_path):
     """One real window (seq 07, frames 0-9: 1.1 m forward, 6.3 deg of turn): 150 steps of the cpu
     preset (about a minute on 2 idle cores; benchmarks/train.py times steps) bring the window APE
     under 5 cm and 0.01 rad."""
-    cfg = load_run_config("cpu", overrides={"train": {
-        "steps": 150, "batch_size": 2, "lr": 1e-3, "warmup_steps": 20, "num_workers": 0, "log_every": 50,
-        "val_every": 150, "checkpoint_every": 150, "val_sequences": ["07"], "train_sequences": ["07"], "val_windows": 1,
-        "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0, "speed": 0.0}}})
+    cfg = load_run_config(
+        "cpu",
+        overrides={
+            "train": {
+                "steps": 150,
+                "batch_size": 2,
+                "lr": 1e-3,
+                "warmup_steps": 20,
+                "num_workers": 0,
+                "log_every": 50,
+                "val_every": 150,
+                "checkpoint_every": 150,
+                "val_sequences": ["07"],
+                "train_sequences": ["07"],
+                "val_windows": 1,
+                "augment": {"strides": [1], "rotate_z": False, "yaw_rate": 0.0, "speed": 0.0},
+            }
+        },
+    )
     report = run_train(sample_store, tmp_path / "overfit", cfg, progress=False)
     v = report.last_validation.to_dict()
     assert v["windows"] == 1
@@ -255,11 +283,24 @@ def test_validation_splits_turning_from_straight_windows():
     z = np.array([0.0, 0.0, 1.0])
     straight = np.stack([make_se3(np.eye(3), [0.5 * k, 0, 0]) for k in range(10)])
     turn = np.stack([make_se3(rotation_about_axis(z, 0.02 * k), [0.5 * k, 0, 0]) for k in range(10)])
-    items = [{"points": np.zeros((10, 8, 6), np.float32), "poses": P.astype(np.float32), "sequence": "x", "start": 0,
-              "stride": 1} for P in (straight, turn)]
+    items = [
+        {
+            "points": np.zeros((10, 8, 6), np.float32),
+            "poses": P.astype(np.float32),
+            "sequence": "x",
+            "start": 0,
+            "stride": 1,
+        }
+        for P in (straight, turn)
+    ]
     seen = []
-    res = validate_windows(Still(), items, "cpu", guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))},
-                           on_window=lambda p, g: seen.append((p, g))).to_dict()
+    res = validate_windows(
+        Still(),
+        items,
+        "cpu",
+        guesses={"identity": np.broadcast_to(np.eye(4), (10, 4, 4))},
+        on_window=lambda p, g: seen.append((p, g)),
+    ).to_dict()
     assert len(seen) == 2 and all(np.array_equal(p, np.tile(np.eye(4), (10, 1, 1))) for p, _ in seen)
     np.testing.assert_allclose(seen[1][1], turn, atol=1e-6)
     rms_turn = 0.02 * np.sqrt(np.mean(np.arange(10) ** 2))
@@ -268,7 +309,9 @@ def test_validation_splits_turning_from_straight_windows():
     assert res["turning"]["ape_r"] == pytest.approx(rms_turn, abs=1e-6)
     assert res["straight"]["ape_r"] == pytest.approx(0.0, abs=1e-6)
     assert res["ape_r"] == pytest.approx(rms_turn / 2, abs=1e-6)
-    assert res["turning"]["ape_t"] == pytest.approx(rms_t, abs=1e-5) and res["straight"]["identity_ape_t"] == pytest.approx(rms_t, abs=1e-5)
+    assert res["turning"]["ape_t"] == pytest.approx(rms_t, abs=1e-5) and res["straight"][
+        "identity_ape_t"
+    ] == pytest.approx(rms_t, abs=1e-5)
     assert res["turning"]["identity_ape_r"] == res["turning"]["ape_r"]
 
 

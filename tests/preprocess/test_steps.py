@@ -58,7 +58,9 @@ def test_voxel_downsample_averages_each_voxel():
 
 
 def _street(rng, n_ground=4000, n_wall=2000):
-    ground = np.column_stack([rng.uniform(-30, 30, n_ground), rng.uniform(-8, 8, n_ground), -1.73 + rng.normal(0, 0.01, n_ground)])
+    ground = np.column_stack(
+        [rng.uniform(-30, 30, n_ground), rng.uniform(-8, 8, n_ground), -1.73 + rng.normal(0, 0.01, n_ground)]
+    )
     wall = np.column_stack([rng.uniform(-30, 30, n_wall), np.full(n_wall, 8.0), rng.uniform(-1.7, 6, n_wall)])
     pts = np.vstack([ground, wall])
     return np.hstack([pts, rng.uniform(0, 1, (len(pts), 1))]).astype(np.float32)
@@ -80,7 +82,9 @@ def test_ground_plane_found_and_removed():
 
 def test_ground_plane_rejects_walls_and_empty_scans():
     rng = np.random.default_rng(0)
-    wall = np.column_stack([rng.uniform(-30, 30, 3000), np.full(3000, 5.0), rng.uniform(-6, -1.5, 3000), np.zeros(3000)])
+    wall = np.column_stack(
+        [rng.uniform(-30, 30, 3000), np.full(3000, 5.0), rng.uniform(-6, -1.5, 3000), np.zeros(3000)]
+    )
     assert fit_ground_plane(wall.astype(np.float32), distance_threshold=0.05) is None
     assert fit_ground_plane(np.zeros((0, 4), np.float32), distance_threshold=0.05) is None
     pts = _street(rng)

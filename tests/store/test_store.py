@@ -16,7 +16,9 @@ from hapose.store.schema import num_shards, shard_bounds
 
 
 def tiny_config(P=16, S=3, codec="zstd") -> PreprocessConfig:
-    return PreprocessConfig.model_validate({"padding": {"max_points": P}, "store": {"scans_per_shard": S, "codec": codec}})
+    return PreprocessConfig.model_validate(
+        {"padding": {"max_points": P}, "store": {"scans_per_shard": S, "codec": codec}}
+    )
 
 
 def meta(F=7, name="00", gt=True):
@@ -44,7 +46,12 @@ def fill(location, cfg, m, rng, skip=()):
     results = {}
     for k in pending:
         a, b = shard_bounds(k, m.num_scans, cfg.store.scans_per_shard)
-        rs = [None if i in skip else fake_result(rng, cfg.padding.max_points, int(rng.integers(0, cfg.padding.max_points + 1))) for i in range(a, b)]
+        rs = [
+            None
+            if i in skip
+            else fake_result(rng, cfg.padding.max_points, int(rng.integers(0, cfg.padding.max_points + 1)))
+            for i in range(a, b)
+        ]
         results.update(zip(range(a, b), rs))
         write_shard(str(location), m.name, k, cfg.store.scans_per_shard, m.num_scans, rs)
     w.finish_sequence(m.name)
@@ -52,7 +59,13 @@ def fill(location, cfg, m, rng, skip=()):
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(F=st.integers(1, 9), S=st.integers(1, 4), P=st.integers(1, 12), codec=st.sampled_from(["zstd", "blosc-lz4", "blosc-zstd"]), seed=st.integers(0, 10**6))
+@given(
+    F=st.integers(1, 9),
+    S=st.integers(1, 4),
+    P=st.integers(1, 12),
+    codec=st.sampled_from(["zstd", "blosc-lz4", "blosc-zstd"]),
+    seed=st.integers(0, 10**6),
+)
 def test_round_trip(tmp_path_factory, F, S, P, codec, seed):
     loc = tmp_path_factory.mktemp("store")
     cfg = tiny_config(P, S, codec)

@@ -8,7 +8,12 @@ from hapose.trajectories import read_kitti_poses, write_kitti_poses
 
 def test_round_trip_and_no_temporary_left(tmp_path):
     rng = np.random.default_rng(0)
-    T = np.stack([make_se3(rotation_about_axis(rng.normal(size=3), rng.uniform(-3, 3)), rng.normal(size=3) * 50) for _ in range(5)])
+    T = np.stack(
+        [
+            make_se3(rotation_about_axis(rng.normal(size=3), rng.uniform(-3, 3)), rng.normal(size=3) * 50)
+            for _ in range(5)
+        ]
+    )
     path = write_kitti_poses(tmp_path / "out" / "00.txt", T)
     back = read_kitti_poses(path)
     np.testing.assert_allclose(back, T, atol=1e-7)

@@ -40,7 +40,10 @@ def drive(n, seed=0):
     rng = np.random.default_rng(seed)
     T = [np.eye(4)]
     for _ in range(n - 1):
-        step = make_se3(rotation_about_axis(np.array([0, 0, 1.0]), rng.uniform(-0.05, 0.05)), [rng.uniform(0.5, 1.5), rng.normal(0, 0.05), 0])
+        step = make_se3(
+            rotation_about_axis(np.array([0, 0, 1.0]), rng.uniform(-0.05, 0.05)),
+            [rng.uniform(0.5, 1.5), rng.normal(0, 0.05), 0],
+        )
         T.append(T[-1] @ step)
     return np.stack(T)
 
@@ -52,7 +55,9 @@ def windows_of(T, starts, w, noise=0.0, seed=0):
         P = np.linalg.inv(T[s]) @ T[s : s + w]
         if noise:
             for k in range(1, len(P)):
-                P[k] = P[k] @ make_se3(rotation_about_axis(rng.normal(size=3), rng.normal(0, noise / 10)), rng.normal(0, noise, 3))
+                P[k] = P[k] @ make_se3(
+                    rotation_about_axis(rng.normal(size=3), rng.normal(0, noise / 10)), rng.normal(0, noise, 3)
+                )
         out.append(P)
     return out
 
@@ -104,7 +109,9 @@ def test_gt_windows_give_back_kittis_own_camera_poses(kitti_sample):
     seq = open_kitti(kitti_sample, "00")[0]
     F = len(seq)
     starts = window_starts(F, 4, 3)
-    T_cam = assemble_trajectory(windows_of(seq.poses_velo, starts, 4), starts, np.ones(F, bool), seq.timestamps, seq.T_cam0_velo)
+    T_cam = assemble_trajectory(
+        windows_of(seq.poses_velo, starts, 4), starts, np.ones(F, bool), seq.timestamps, seq.T_cam0_velo
+    )
     gt = read_kitti_poses(kitti_sample / "poses" / "00.txt")
     np.testing.assert_allclose(T_cam, np.linalg.inv(gt[0]) @ gt, atol=1e-6)
     assert np.array_equal(T_cam[0], np.eye(4))

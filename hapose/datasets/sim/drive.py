@@ -13,9 +13,9 @@ import logging
 import os
 import shutil
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -96,7 +96,9 @@ def check_simulate_args(out_root: Path, names: list[str], *, num_frames: int, se
             a sequence that exists already (without ``overwrite``).
     """
     if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
-        raise ConfigError(f"frames = {num_frames}: a drive needs at least one scan; ask for a positive number of scans (--frames)")
+        raise ConfigError(
+            f"frames = {num_frames}: a drive needs at least one scan; ask for a positive number of scans (--frames)"
+        )
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed = {seed}: seeds are non-negative integers; give one such as 0 (--seed)")
     if out_root.exists() and not out_root.is_dir():

@@ -143,7 +143,9 @@ def ground_mesh(
         code = np.full(coord.shape, 3, dtype=np.int8)
         for ci, hi, wi in zip(c, h, w):
             d = np.abs(coord - ci)
-            code = np.minimum(code, np.where(d <= hi + 1e-9, 0, np.where(d < hi + eps - 1e-9, 1, np.where(d <= hi + wi + 1e-9, 2, 3))))
+            code = np.minimum(
+                code, np.where(d <= hi + 1e-9, 0, np.where(d < hi + eps - 1e-9, 1, np.where(d <= hi + wi + 1e-9, 2, 3)))
+            )
         return code
 
     vx, vy = band(gx, sx), band(gy, sy)
@@ -158,9 +160,15 @@ def ground_mesh(
     cxs, cys = 0.5 * (gx[:-1] + gx[1:]), 0.5 * (gy[:-1] + gy[1:])
     bx, by = band(cxs, sx), band(cys, sy)
     BX, BY = bx[None, :], by[:, None]
-    cell = np.where((BX == 0) | (BY == 0), CLASS_ID["road"],
-                    np.where((BX == 1) | (BY == 1), CLASS_ID["kerb"],
-                             np.where((BX == 2) | (BY == 2), CLASS_ID["sidewalk"], CLASS_ID["terrain"])))
+    cell = np.where(
+        (BX == 0) | (BY == 0),
+        CLASS_ID["road"],
+        np.where(
+            (BX == 1) | (BY == 1),
+            CLASS_ID["kerb"],
+            np.where((BX == 2) | (BY == 2), CLASS_ID["sidewalk"], CLASS_ID["terrain"]),
+        ),
+    )
     cls = np.concatenate([cell.reshape(-1), cell.reshape(-1)]).astype(np.int16)
     return Mesh(V, F, cls, BASE_REFLECTANCE[cls], origin)
 

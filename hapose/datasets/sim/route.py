@@ -342,11 +342,21 @@ def simulate_trajectory(
     h = 1.4
     z = terrain.height(x, y)
     dz_f = terrain.height(x + h * fwd[:, 0], y + h * fwd[:, 1]) - terrain.height(x - h * fwd[:, 0], y - h * fwd[:, 1])
-    dz_l = terrain.height(x + h * left[:, 0], y + h * left[:, 1]) - terrain.height(x - h * left[:, 0], y - h * left[:, 1])
+    dz_l = (
+        terrain.height(x + h * left[:, 0], y + h * left[:, 1]) - terrain.height(x - h * left[:, 0], y - h * left[:, 1])
+    )
     t_f = np.arange(num_frames) * SCAN_PERIOD
     ph = rng.uniform(0, 2 * np.pi, size=4)
-    pitch = -np.arctan(dz_f / (2 * h)) + np.radians(0.3) * acc_long + np.radians(0.05) * np.sin(2 * np.pi * 1.3 * t_f + ph[0]) * np.minimum(speed / 5.0, 1.0)
-    roll = np.arctan(dz_l / (2 * h)) + np.radians(0.45) * speed * yaw_rate + np.radians(0.04) * np.sin(2 * np.pi * 0.9 * t_f + ph[1]) * np.minimum(speed / 5.0, 1.0)
+    pitch = (
+        -np.arctan(dz_f / (2 * h))
+        + np.radians(0.3) * acc_long
+        + np.radians(0.05) * np.sin(2 * np.pi * 1.3 * t_f + ph[0]) * np.minimum(speed / 5.0, 1.0)
+    )
+    roll = (
+        np.arctan(dz_l / (2 * h))
+        + np.radians(0.45) * speed * yaw_rate
+        + np.radians(0.04) * np.sin(2 * np.pi * 0.9 * t_f + ph[1]) * np.minimum(speed / 5.0, 1.0)
+    )
 
     R = _rotation(yaw, pitch, roll)
     base = np.stack([x, y, z], axis=1)

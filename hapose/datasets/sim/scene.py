@@ -8,8 +8,8 @@ sidewalk's outer line, ``b`` into the block (the street at ``b < 0``), ``z`` up 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -179,12 +179,19 @@ def _car(site: _Site, a: float, b: float) -> None:
         """A part at offset ``at`` (along, across the car) from its centre, ``size`` its footprint."""
         (da, db), (length, width) = at, size
         ra, rb = da * ca - db * sa, da * sa + db * ca
-        site.box(Span.around(a + ra, length / 2), Span.around(b + rb, width / 2), z, "car", refl=refl, zref=g, dyaw=dyaw)
+        site.box(
+            Span.around(a + ra, length / 2), Span.around(b + rb, width / 2), z, "car", refl=refl, zref=g, dyaw=dyaw
+        )
 
     part(at=(0.0, 0.0), size=(L, W), z=Span(0.3, 0.3 + Hb))
     if not van:
         back = rng.choice([-1.0, 1.0]) * 0.06 * L
-        part(at=(back, 0.0), size=(0.55 * L, W - 0.2), z=Span(0.3 + Hb, 0.3 + Hb + rng.uniform(0.45, 0.6)), refl=refl * 0.5)
+        part(
+            at=(back, 0.0),
+            size=(0.55 * L, W - 0.2),
+            z=Span(0.3 + Hb, 0.3 + Hb + rng.uniform(0.45, 0.6)),
+            refl=refl * 0.5,
+        )
     for da in (-0.33 * L, 0.33 * L):
         for db in (-0.5 * W + 0.12, 0.5 * W - 0.12):
             part(at=(da, db), size=(0.64, 0.22), z=Span(0.0, 0.64), refl=0.5)
@@ -244,7 +251,9 @@ def _tree(site: _Site, a: float, b: float) -> None:
     cr = rng.uniform(1.5, 3.5)
     ch = cr * rng.uniform(1.0, 1.6)
     crown = Span(trunk_h, trunk_h + 2 * ch * 0.9)
-    site.box(Span.around(a, cr), Span.around(b, cr), crown, "vegetation", refl=rng.uniform(0.8, 1.2), zref=g, kind=SPHERE)
+    site.box(
+        Span.around(a, cr), Span.around(b, cr), crown, "vegetation", refl=rng.uniform(0.8, 1.2), zref=g, kind=SPHERE
+    )
 
 
 def _frontage(site: _Site, spec: _FrontageSpec) -> None:
@@ -268,7 +277,14 @@ def _frontage(site: _Site, spec: _FrontageSpec) -> None:
     spacing = rng.uniform(22.0, 40.0)
     while a < L - 3.0:
         g = edge.ground(a, kerb + 0.5)
-        box(Span.around(a, 0.1), Span(kerb + 0.4, kerb + 0.6), Span(0.0, rng.uniform(5.5, 9.0)), "pole", zref=g + 0.15, kind=CYLINDER)
+        box(
+            Span.around(a, 0.1),
+            Span(kerb + 0.4, kerb + 0.6),
+            Span(0.0, rng.uniform(5.5, 9.0)),
+            "pole",
+            zref=g + 0.15,
+            kind=CYLINDER,
+        )
         a += spacing
     for _ in range(int(rng.integers(0, 3))):
         a = rng.uniform(2.0, L - 2.0)

@@ -80,7 +80,9 @@ def _deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def load_run_config(preset: str = "cpu", config_file: str | Path | None = None, overrides: dict | None = None) -> RunConfig:
+def load_run_config(
+    preset: str = "cpu", config_file: str | Path | None = None, overrides: dict | None = None
+) -> RunConfig:
     """The preset's ``model`` and ``train`` sections, then a YAML file's, then explicit overrides.
 
     Raises:

@@ -84,7 +84,9 @@ class ProgressHook(Hook):
     def before_train(self) -> None:
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=self.total, initial=self.trainer.step, unit="step", desc="train", disable=not self.enabled)
+        self.bar = tqdm(
+            total=self.total, initial=self.trainer.step, unit="step", desc="train", disable=not self.enabled
+        )
 
     def after_step(self) -> None:
         if due(self.trainer.step, self.metrics.every, self.metrics.last_step):
@@ -100,8 +102,18 @@ class ValidationHook(Hook):
     (:func:`~hapose.pipelines.train.validation.validate_windows`) of ``model()`` (the moving
     average when the run keeps one), as a ``val`` event; ``last`` keeps the latest result."""
 
-    def __init__(self, dataset, guesses: dict, model, log: MetricsLog, *, every: int, last_step: int,
-                 batch_size: int, device: str):
+    def __init__(
+        self,
+        dataset,
+        guesses: dict,
+        model,
+        log: MetricsLog,
+        *,
+        every: int,
+        last_step: int,
+        batch_size: int,
+        device: str,
+    ):
         self.dataset, self.guesses, self.model, self.log = dataset, guesses, model, log
         self.every, self.last_step, self.batch_size, self.device = every, last_step, batch_size, device
         self.last = None
@@ -112,8 +124,9 @@ class ValidationHook(Hook):
         step = self.trainer.step
         if not due(step, self.every, self.last_step):
             return
-        self.last = validate_windows(self.model(), self.dataset, self.device, batch_size=self.batch_size,
-                                     guesses=self.guesses)
+        self.last = validate_windows(
+            self.model(), self.dataset, self.device, batch_size=self.batch_size, guesses=self.guesses
+        )
         self.log.write({"event": "val", "step": step, **self.last.to_dict()})
         self.trainer.model.train()
 

@@ -81,10 +81,13 @@ def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location) ->
     if saved != resolved:
         diff = first_difference(saved, resolved, "the checkpoint")
         raise HaposeError(
-            f"{path} was trained with another config ({diff}); resume with the run's own config.yaml or start a new RUN_DIR"
+            f"{path} was trained with another config ({diff}); resume with the run's own config.yaml "
+            "or start a new RUN_DIR"
         )
     if ckpt["store_fingerprint"] != store.fingerprint:
-        raise HaposeError(f"{path} was trained on another store (fingerprint differs from {location}); resume on the same store")
+        raise HaposeError(
+            f"{path} was trained on another store (fingerprint differs from {location}); resume on the same store"
+        )
 
 
 def run_train(
@@ -123,8 +126,9 @@ def run_train(
     mcfg, tcfg = config.model, config.train
     store = PoseStore(store_location)
     train_seqs = _sequences(store, store_location, tcfg)
-    ds = WindowDataset(str(store_location), train_seqs, mcfg, augment=tcfg.augment,
-                       length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed)
+    ds = WindowDataset(
+        str(store_location), train_seqs, mcfg, augment=tcfg.augment, length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed
+    )
     if not ds.strides:
         longest = max(train_seqs, key=lambda s: store.sequence(s).num_scans)
         raise StoreError(
@@ -133,7 +137,9 @@ def run_train(
         )
     val_specs = validation_windows(store, tcfg.val_sequences, mcfg.window, tcfg.val_windows)
     if tcfg.val_sequences and not val_specs:
-        raise StoreError(f"validation sequences {', '.join(tcfg.val_sequences)} are shorter than a window of {mcfg.window}")
+        raise StoreError(
+            f"validation sequences {', '.join(tcfg.val_sequences)} are shorter than a window of {mcfg.window}"
+        )
 
     run_dir = Path(run_dir)
     ckpt_dir = run_dir / "checkpoints"
@@ -172,22 +178,37 @@ def run_train(
     if val_specs:
         val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1, specs=val_specs)
         guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
-        validation = ValidationHook(val_ds, guesses, lambda: ema.module if ema is not None else model, log,
-                                    every=tcfg.val_every, last_step=tcfg.steps, batch_size=tcfg.batch_size,
-                                    device=device)
+        validation = ValidationHook(
+            val_ds,
+            guesses,
+            lambda: ema.module if ema is not None else model,
+            log,
+            every=tcfg.val_every,
+            last_step=tcfg.steps,
+            batch_size=tcfg.batch_size,
+            device=device,
+        )
         hooks.append(validation)
 
     loader = DataLoader(
-        ds, batch_size=tcfg.batch_size, sampler=_StepSampler(start_step * tcfg.batch_size, tcfg.steps * tcfg.batch_size),
-        num_workers=tcfg.num_workers, persistent_workers=False, collate_fn=collate,
+        ds,
+        batch_size=tcfg.batch_size,
+        sampler=_StepSampler(start_step * tcfg.batch_size, tcfg.steps * tcfg.batch_size),
+        num_workers=tcfg.num_workers,
+        persistent_workers=False,
+        collate_fn=collate,
         prefetch_factor=4 if tcfg.num_workers else None,
     )
-    trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp,
-                      grad_clip=tcfg.grad_clip)
+    trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp, grad_clip=tcfg.grad_clip)
 
     def state() -> dict:
-        return {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint,
-                **trainer.state_dict(), "ema": ema.state_dict() if ema is not None else None}
+        return {
+            "hapose_version": hapose.__version__,
+            "config": resolved,
+            "store_fingerprint": store.fingerprint,
+            **trainer.state_dict(),
+            "ema": ema.state_dict() if ema is not None else None,
+        }
 
     trainer.hooks = [*hooks, CheckpointHook(ckpt_dir, state, every=tcfg.checkpoint_every, last_step=tcfg.steps)]
     if start_state is not None:
@@ -198,6 +219,11 @@ def run_train(
     trainer.train()
     seconds = time.perf_counter() - t_start
     done = trainer.step - start_step
-    return TrainReport(run_dir, trainer.step, trainer.last.loss if trainer.last else float("nan"), seconds,
-                       done * tcfg.batch_size / seconds if seconds else 0.0,
-                       validation.last if validation is not None else None)
+    return TrainReport(
+        run_dir,
+        trainer.step,
+        trainer.last.loss if trainer.last else float("nan"),
+        seconds,
+        done * tcfg.batch_size / seconds if seconds else 0.0,
+        validation.last if validation is not None else None,
+    )

@@ -163,7 +163,9 @@ def test_icp_recovers_gt_motion_on_straight_and_turning_stretches(sim_drive):
     for label, i in (("straight", straight[straight.size // 2]), ("turning", turning[-1])):
         T = _icp(seq.load_scan(i + 1), seq.load_scan(i))
         dt, dr = _errors(T, rel[i])
-        assert dt < 0.03 and dr < 0.2, f"{label} pair {i}->{i + 1} (yaw {yaw[i]:.2f} deg): ICP off by {dt:.4f} m, {dr:.4f} deg"
+        assert dt < 0.03 and dr < 0.2, (
+            f"{label} pair {i}->{i + 1} (yaw {yaw[i]:.2f} deg): ICP off by {dt:.4f} m, {dr:.4f} deg"
+        )
 
 
 def test_rejects_bad_arguments_before_writing(tmp_path):

@@ -72,7 +72,9 @@ def test_yaw_rate_turns_each_scan_and_keeps_the_window_consistent():
     world = rng.uniform(-20, 20, size=(50, 3))  # points in scan 1's frame
     normals = rng.normal(size=(50, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    poses = np.stack([make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.01 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)])
+    poses = np.stack(
+        [make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.01 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)]
+    )
     scans = []
     for T in poses:
         Ti = np.linalg.inv(T)
@@ -133,7 +135,9 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
 
     rng = np.random.default_rng(1)
     world = rng.uniform(-20, 20, size=(40, 3))  # points in scan 1's frame
-    poses = np.stack([make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.02 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)])
+    poses = np.stack(
+        [make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.02 * k), [0.8 * k, 0.05 * k, 0.0]) for k in range(4)]
+    )
     scans = []
     for T in poses:
         Ti = np.linalg.inv(T)
@@ -151,21 +155,41 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
 
 @pytest.mark.kitti
 def test_a_model_with_a_denser_cross_scan_reference_gets_its_rows(sample_store):
-    mcfg = ModelConfig.model_validate({"window": 5, "sampling": {"num_points": 32}, "encoder": {"k": 8},
-                                       "extensions": {"cross_scan": {"reference": "previous", "reference_points": 128}}})
+    mcfg = ModelConfig.model_validate(
+        {
+            "window": 5,
+            "sampling": {"num_points": 32},
+            "encoder": {"k": 8},
+            "extensions": {"cross_scan": {"reference": "previous", "reference_points": 128}},
+        }
+    )
     item = WindowDataset(str(sample_store), ["00"], mcfg, length=2, seed=1)[0]
     assert item["points"].shape == (5, 32, 6) and item["reference"].shape == (5, 128, 6)
     np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
     for scan in item["reference"]:
         assert len(np.unique(scan, axis=0)) == 128  # drawn without replacement, lead and rest apart
-    assert "reference" not in WindowDataset(str(sample_store), ["00"], mcfg.model_copy(
-        update={"extensions": mcfg.extensions.model_copy(update={"cross_scan": None})}), length=2, seed=1)[0]
+    assert (
+        "reference"
+        not in WindowDataset(
+            str(sample_store),
+            ["00"],
+            mcfg.model_copy(update={"extensions": mcfg.extensions.model_copy(update={"cross_scan": None})}),
+            length=2,
+            seed=1,
+        )[0]
+    )
 
 
 @pytest.mark.kitti
 def test_augmentations_move_the_reference_rows_with_the_points(sample_store):
-    mcfg = ModelConfig.model_validate({"window": 4, "sampling": {"num_points": 32}, "encoder": {"k": 8},
-                                       "extensions": {"cross_scan": {"reference_points": 64}}})
+    mcfg = ModelConfig.model_validate(
+        {
+            "window": 4,
+            "sampling": {"num_points": 32},
+            "encoder": {"k": 8},
+            "extensions": {"cross_scan": {"reference_points": 64}},
+        }
+    )
     aug = AugmentConfig(strides=(1,), rotate_z=True, yaw_rate=0.1, yaw_fraction=1.0, speed=0.5)
     item = WindowDataset(str(sample_store), ["07"], mcfg, augment=aug, length=1, seed=4)[0]
     np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
