@@ -83,21 +83,16 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
 
 @pytest.mark.kitti
 def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
-    with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(window=5), progress=False)
-    assert str(exc.value) == "--window 5: the checkpoint was trained on windows of 4; use 2 to 4"
-    with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stride=4), progress=False)
-    assert str(exc.value) == "--stride 4: consecutive windows must share a scan; use 1 to 3 for windows of 4"
-    with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(window=0), progress=False)
-    assert str(exc.value) == "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"
-    with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stride=0), progress=False)
-    assert str(exc.value) == "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"
-    with pytest.raises(ConfigError) as exc:
-        run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(stitch="tree"), progress=False)
-    assert str(exc.value) == "--stitch 'tree': expected chain or graph"
+    for options, line in (
+        ({"window": 5}, "--window 5: the checkpoint was trained on windows of 4; use 2 to 4"),
+        ({"stride": 4}, "--stride 4: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
+        ({"window": 0}, "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"),
+        ({"stride": 0}, "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
+        ({"stitch": "tree"}, "--stitch 'tree': expected chain or graph"),
+    ):
+        with pytest.raises(ConfigError) as exc:
+            run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(**options), progress=False)
+        assert str(exc.value) == line
     with pytest.raises(HaposeError) as exc:
         run_predict(sample_store, tmp_path / "none.pt", tmp_path / "p", progress=False)
     assert str(exc.value) == f"{tmp_path / 'none.pt'} does not exist; expected a checkpoint written by 'hapose train'"

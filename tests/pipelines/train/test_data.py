@@ -17,6 +17,12 @@ def dataset(store, sequences, *, window, num_points, length=0, seed=0, specs=Non
                          length=length, seed=seed, specs=specs)
 
 
+def cross_scan_model(window: int, reference_points: int) -> ModelConfig:
+    """A model of 32 input points a scan with cross-scan edges to the previous scan's R points."""
+    return ModelConfig.model_validate({"window": window, "sampling": {"num_points": 32}, "encoder": {"k": 8},
+                                       "extensions": {"cross_scan": {"reference_points": reference_points}}})
+
+
 def test_valid_starts_skip_missing_scans():
     ok = np.array([True, True, False, True, True, True, True])
     assert valid_starts(ok, 3, 1).tolist() == [3, 4]
@@ -155,41 +161,19 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
 
 @pytest.mark.kitti
 def test_a_model_with_a_denser_cross_scan_reference_gets_its_rows(sample_store):
-    mcfg = ModelConfig.model_validate(
-        {
-            "window": 5,
-            "sampling": {"num_points": 32},
-            "encoder": {"k": 8},
-            "extensions": {"cross_scan": {"reference": "previous", "reference_points": 128}},
-        }
-    )
+    mcfg = cross_scan_model(5, 128)
     item = WindowDataset(str(sample_store), ["00"], mcfg, length=2, seed=1)[0]
     assert item["points"].shape == (5, 32, 6) and item["reference"].shape == (5, 128, 6)
     np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
     for scan in item["reference"]:
         assert len(np.unique(scan, axis=0)) == 128  # drawn without replacement, lead and rest apart
-    assert (
-        "reference"
-        not in WindowDataset(
-            str(sample_store),
-            ["00"],
-            mcfg.model_copy(update={"extensions": mcfg.extensions.model_copy(update={"cross_scan": None})}),
-            length=2,
-            seed=1,
-        )[0]
-    )
+    plain = mcfg.model_copy(update={"extensions": mcfg.extensions.model_copy(update={"cross_scan": None})})
+    assert "reference" not in WindowDataset(str(sample_store), ["00"], plain, length=2, seed=1)[0]
 
 
 @pytest.mark.kitti
 def test_augmentations_move_the_reference_rows_with_the_points(sample_store):
-    mcfg = ModelConfig.model_validate(
-        {
-            "window": 4,
-            "sampling": {"num_points": 32},
-            "encoder": {"k": 8},
-            "extensions": {"cross_scan": {"reference_points": 64}},
-        }
-    )
+    mcfg = cross_scan_model(4, 64)
     aug = AugmentConfig(strides=(1,), rotate_z=True, yaw_rate=0.1, yaw_fraction=1.0, speed=0.5)
     item = WindowDataset(str(sample_store), ["07"], mcfg, augment=aug, length=1, seed=4)[0]
     np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
