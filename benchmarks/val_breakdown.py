@@ -70,14 +70,12 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
         )
         if in_val:
             for k in range(0, len(stopped), max(1, len(stopped) // 5)):
-                item = stopped[k]
-                first = item.get("reference", item["points"])[0]  # all the rows the model reads
+                scans = stopped[k]["scans"]
+                first = (scans.reference if scans.reference is not None else scans.points)[0]  # all rows read
                 steps = np.arange(mcfg.window, dtype=np.float32)[:, None, None]
                 rows = np.stack([first - v * steps * np.eye(first.shape[1], dtype=np.float32)[0] for v in SHIFTS])
-                windows = ds.sampler.split(rows)
-                ref = torch.from_numpy(windows.reference) if windows.reference is not None else None
                 with torch.no_grad():
-                    shifted.append(model(torch.from_numpy(windows.points), ref)[:, -1, 0, 3].numpy())
+                    shifted.append(model(**ds.sampler.split(rows).inputs())[:, -1, 0, 3].numpy())
         role = "held out" if in_val else "trained on"
         print(
             f"  {name} ({role}, {res['windows']} windows, {res['turning']['windows']} turning): model "

@@ -28,12 +28,9 @@ def predict(
 ) -> None:
     """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
     from hapose.datasets.kitti import parse_sequences
-    from hapose.errors import ConfigError
     from hapose.pipelines.predict import PredictConfig, run_predict
 
     setup_logging()
-    if device not in ("auto", "cpu", "cuda"):
-        raise ConfigError(f"--device {device!r}: expected cpu, cuda or auto")
     config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch)
     names = parse_sequences(sequences) if sequences is not None else None
     report = run_predict(store, checkpoint, out_dir, sequences=names, config=config, progress=not quiet)

@@ -132,6 +132,17 @@ def format_value(metric: str, x: float | None) -> str:
     return f"{x:.3f}" if x >= 0.01 else f"{x:.3g}"
 
 
+def flat_parameters(parameters: dict, prefix: str = "") -> dict:
+    """A run's parameters with nested sections as dotted keys (``sampling.num_points``)."""
+    out = {}
+    for key, value in parameters.items():
+        if isinstance(value, dict):
+            out.update(flat_parameters(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def method_names(evals: list[MethodEvaluation], names: list[str] | None = None) -> list[str]:
     """Row names: ``names`` when given, else each run's method, told apart by the parameters
     that differ between runs of one method (``open3d-multiway (voxel_size=0.5)``); a report
@@ -152,11 +163,12 @@ def method_names(evals: list[MethodEvaluation], names: list[str] | None = None) 
             group = [i for i, n in enumerate(out) if n == base]
             if len(group) < 2:
                 continue
-            keys = sorted({k for i in group for k in evals[i].parameters})
-            differ = [k for k in keys if len({repr(evals[i].parameters.get(k)) for i in group}) > 1]
+            params = {i: flat_parameters(evals[i].parameters) for i in group}
+            keys = sorted({k for i in group for k in params[i]})
+            differ = [k for k in keys if len({repr(params[i].get(k)) for i in group}) > 1]
             for i in group:
                 if differ:
-                    out[i] = f"{base} ({', '.join(f'{k}={evals[i].parameters.get(k)}' for k in differ)})"
+                    out[i] = f"{base} ({', '.join(f'{k}={params[i].get(k)}' for k in differ)})"
     seen: dict[str, int] = {}
     for i, n in enumerate(out):
         if n in seen:

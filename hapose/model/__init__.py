@@ -1,38 +1,42 @@
 """The hierarchical-attention pose network (DGCNN encoder, two attention stages, pose decoder),
-its input sampling, its loss and its checkpoint files."""
+its input sampling, its loss and its checkpoint files.
 
-from hapose.model.checkpoint import load_model, read_checkpoint, write_checkpoint
-from hapose.model.config import (
-    AttentionConfig,
-    CrossScanConfig,
-    DecoderConfig,
-    DifferenceConfig,
-    EncoderConfig,
-    ExtensionsConfig,
-    ModelConfig,
-    SamplingConfig,
-)
-from hapose.model.device import resolve_device
-from hapose.model.loss import LossConfig, pose_loss
-from hapose.model.network import HAPoseNet
-from hapose.model.sampling import SampledScans, ScanSampler
+Names are imported on first use, so that the config and the sampling (pure pydantic and numpy)
+do not load torch.
+"""
 
-__all__ = [
-    "AttentionConfig",
-    "CrossScanConfig",
-    "DecoderConfig",
-    "DifferenceConfig",
-    "EncoderConfig",
-    "ExtensionsConfig",
-    "HAPoseNet",
-    "LossConfig",
-    "ModelConfig",
-    "SampledScans",
-    "SamplingConfig",
-    "ScanSampler",
-    "load_model",
-    "pose_loss",
-    "read_checkpoint",
-    "resolve_device",
-    "write_checkpoint",
-]
+from __future__ import annotations
+
+import importlib
+
+_WHERE = {
+    "AttentionConfig": "config",
+    "CrossScanConfig": "config",
+    "DecoderConfig": "config",
+    "DifferenceConfig": "config",
+    "EncoderConfig": "config",
+    "ExtensionsConfig": "config",
+    "ModelConfig": "config",
+    "SamplingConfig": "config",
+    "SampledScans": "sampling",
+    "ScanSampler": "sampling",
+    "LossConfig": "loss",
+    "pose_loss": "loss",
+    "HAPoseNet": "network",
+    "load_model": "checkpoint",
+    "read_checkpoint": "checkpoint",
+    "write_checkpoint": "checkpoint",
+    "resolve_device": "device",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -136,8 +136,9 @@ class ExtensionsConfig(StrictModel):
         mean_pool: join the mean of each channel over the points to the top-S values (a sum over
             the points, as a least-squares fit of residuals needs; max pooling keeps extremes).
         decoder_steps: ``absolute``, the decoder maps (scan k, scan 0) to scan k's pose in the
-            first scan's frame (the paper); ``incremental``, it maps (scan k, scan k - 1) to the
-            step ``T_{k-1}_k`` and the poses are their products along the window.
+            frame of the window's first scan, scan 0 (the paper); ``incremental``, it maps
+            (scan k, scan k - 1) to the step ``T_{k-1}_k`` and the poses are their products along
+            the window (scans are numbered 0 to W - 1).
         decoder_difference: the selected vectors' difference as a third decoder input
             (:class:`DifferenceConfig`); None is off.
         first_graph: what the first EdgeConv layer's kNN graph is built on: ``features``, the
@@ -202,10 +203,11 @@ class ModelConfig(StrictModel):
 
     @property
     def reference_points(self) -> int:
-        """R, the points of a scan's own cross-scan reference sampling; 0 when the model reads
-        none beyond its M input points."""
+        """R, the points of a scan's denser cross-scan reference; 0 when the model reads none
+        beyond its M input points (no cross-scan edges, or a reference of R <= M)."""
         cross = self.extensions.cross_scan
-        return cross.reference_points if cross is not None else 0
+        R = cross.reference_points if cross is not None else 0
+        return R if R > self.sampling.num_points else 0
 
 
 # The flat config of checkpoints written before the sections: old key -> (section, new key).
@@ -244,10 +246,18 @@ _FLAT_ONLY = (
 )
 
 
+_SECTIONS = ("encoder", "attention", "decoder", "extensions")
+
+
 def is_flat_config(data: dict) -> bool:
     """Whether a model config mapping is the flat one of checkpoints from before the sections
     (a ``sampling`` that is a method name, or any key that only the flat config had)."""
     return isinstance(data.get("sampling"), str) or any(k in data for k in _FLAT_ONLY)
+
+
+def is_mixed_config(data: dict) -> bool:
+    """Whether a model config mapping mixes flat keys with sections (neither form reads it)."""
+    return is_flat_config(data) and (isinstance(data.get("sampling"), dict) or any(k in data for k in _SECTIONS))
 
 
 def flat_key_hint(data: dict) -> str | None:
@@ -267,7 +277,8 @@ def from_flat_config(flat: dict) -> dict:
     """The sectioned mapping of a flat model config (checkpoints written before the sections).
 
     Every flat key maps to one sectioned key; ``cross_scan: none`` and
-    ``decoder_difference: false`` become absent extensions. An unknown key is kept at the top
+    ``decoder_difference: false`` become extensions set to None (off). A partial config (a
+    ``--config`` file over a preset) maps only the keys it has. An unknown key is kept at the top
     level, so validation names it.
     """
     out: dict = {}
@@ -281,8 +292,13 @@ def from_flat_config(flat: dict) -> dict:
         elif key not in ("cross_scan", "decoder_difference", "difference_scale"):
             out[key] = value
     ext = out.setdefault("extensions", {})
-    if flat.get("cross_scan", "none") != "none":
-        ext["cross_scan"] = {"reference": flat["cross_scan"], **cross}
-    if flat.get("decoder_difference"):
-        ext["decoder_difference"] = {"scale": flat.get("difference_scale", DifferenceConfig().scale)}
+    if "cross_scan" in flat:
+        ext["cross_scan"] = None if flat["cross_scan"] == "none" else {"reference": flat["cross_scan"], **cross}
+    elif cross:  # a partial flat config: options of the cross-scan edges another config turns on
+        ext["cross_scan"] = cross
+    if "decoder_difference" in flat:
+        on = flat["decoder_difference"]
+        ext["decoder_difference"] = {"scale": flat.get("difference_scale", DifferenceConfig().scale)} if on else None
+    elif "difference_scale" in flat:
+        ext["decoder_difference"] = {"scale": flat["difference_scale"]}
     return out

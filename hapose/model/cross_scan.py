@@ -78,7 +78,12 @@ class CrossScanEdges(nn.Module):
                             reference[..., 3:6])
         return self.mlp(edges.reshape(N, M, 11 * self.k).transpose(1, 2))
 
+    def point_channels(self) -> int:
+        """Per-point features joined to the encoder's input."""
+        return self.channels
+
     def pooled_channels(self) -> int:
+        """Features joined to a scan's vector after feature selection (max and mean)."""
         return 2 * self.channels
 
     def features(self, points: torch.Tensor, reference: torch.Tensor, window: int
@@ -96,6 +101,9 @@ class CrossScanEdges(nn.Module):
 
 class NoCrossScan(nn.Module):
     """The paper: a scan's points meet no other scan's before its vector is selected."""
+
+    def point_channels(self) -> int:
+        return 0
 
     def pooled_channels(self) -> int:
         return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
@@ -135,7 +137,7 @@ class ScanEncoder(nn.Module):
             nn.Conv1d(sum(cfg.channels), cfg.embed_dim, 1, bias=False), _norm(cfg.embed_dim, norm), nn.LeakyReLU(0.2),
         )
 
-    def forward(self, points: torch.Tensor, extra: list[torch.Tensor] = ()) -> torch.Tensor:
+    def forward(self, points: torch.Tensor, extra: Sequence[torch.Tensor] = ()) -> torch.Tensor:
         """``points``: ``(N, M, C)``; ``extra``: tensors ``(N, c, M)`` joined to the input."""
         pts = points.transpose(1, 2)  # (N, C, M)
         xyz = pts[:, :3] / self.xyz_scale

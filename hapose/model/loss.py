@@ -36,7 +36,7 @@ def pair_indices(window: int, pairs: str = "all") -> tuple[torch.Tensor, torch.T
 
 
 def relative_poses(T_first_k: torch.Tensor, i: torch.Tensor, j: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Relative motions ``T_i_j = inv(T_1_i) @ T_1_j``: scan j in scan i's frame.
+    """Relative motions ``T_i_j = inv(T_first_i) @ T_first_j``: scan j in scan i's frame.
 
     Args:
         T_first_k: ``(B, W, 4, 4)`` poses in the first scan's frame.

@@ -34,12 +34,10 @@ class HAPoseNet(nn.Module):
         D = cfg.encoder.embed_dim
         self.window = cfg.window
         self.in_channels = cfg.in_channels
-        self.num_points = cfg.sampling.num_points
+        self.reference_points = cfg.reference_points
         self.cross = CrossScanEdges(ext.cross_scan) if ext.cross_scan is not None else NoCrossScan()
-        self.encoder = ScanEncoder(
-            cfg.encoder, cfg.in_channels, norm=ext.encoder_norm, first_graph=ext.first_graph,
-            extra_channels=ext.cross_scan.channels if ext.cross_scan is not None else 0,
-        )
+        self.encoder = ScanEncoder(cfg.encoder, cfg.in_channels, norm=ext.encoder_norm, first_graph=ext.first_graph,
+                                   extra_channels=self.cross.point_channels())
         self.point_attention = transformer(D, att.point_heads, att.point_ff, att.point_layers, att.dropout)
         self.pools = nn.ModuleList([TopS(att.top_s), *([MeanPool()] if ext.mean_pool else [])])
         n_sel = (att.top_s + int(ext.mean_pool)) * D + self.cross.pooled_channels()
@@ -59,6 +57,11 @@ class HAPoseNet(nn.Module):
         B, W, M, _ = points.shape
         if W > self.window:
             raise ValueError(f"window of {W} scans exceeds the training window {self.window}")
+        if self.reference_points and reference is None:
+            raise ValueError(
+                f"the model reads a cross-scan reference of {self.reference_points} points a scan; "
+                "pass reference (hapose.model.ScanSampler samples it)"
+            )
         x = points.reshape(B * W, M, -1)[..., : self.in_channels]
         ref = x if reference is None else reference.reshape(B * W, reference.shape[2], -1)[..., : self.in_channels]
         point_extra, pooled_extra = self.cross.features(x, ref, W)

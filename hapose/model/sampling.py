@@ -8,7 +8,7 @@ same kind of input in both.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -143,7 +143,11 @@ def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, max_ra
 
 @dataclass(frozen=True)
 class SampledScans:
-    """A network's input for S scans.
+    """A network's input for scans: the keyword arguments of
+    :meth:`hapose.model.HAPoseNet.forward`, as numpy arrays or torch tensors.
+
+    Training batches, validation and prediction pass it around whole (:meth:`stack`,
+    :meth:`map`, :meth:`inputs`), so a new input of the model is a field here and nowhere else.
 
     Attributes:
         points: ``(..., M, C)`` float32, each scan's input points in its own LiDAR frame (x y z in
@@ -154,6 +158,25 @@ class SampledScans:
 
     points: np.ndarray
     reference: np.ndarray | None = None
+
+    def map(self, fn) -> SampledScans:
+        """The same with ``fn`` applied to every field that is present."""
+        return SampledScans(**{f.name: fn(v) for f in fields(self) if (v := getattr(self, f.name)) is not None})
+
+    @staticmethod
+    def stack(items: list[SampledScans]) -> SampledScans:
+        """Items of the same model -> one with a new leading axis (a batch), as numpy arrays."""
+        first = items[0]
+        return SampledScans(**{
+            f.name: np.stack([getattr(it, f.name) for it in items])
+            for f in fields(first) if getattr(first, f.name) is not None
+        })
+
+    def inputs(self, device: str = "cpu") -> dict:
+        """The keyword inputs of the network, as torch tensors on ``device``."""
+        import torch
+
+        return {f.name: torch.as_tensor(v).to(device) for f in fields(self) if (v := getattr(self, f.name)) is not None}
 
 
 class ScanSampler:
@@ -169,7 +192,7 @@ class ScanSampler:
         self.cfg = cfg.sampling
         self.channels = cfg.in_channels
         self.num_points = cfg.sampling.num_points
-        self.reference_points = cfg.reference_points if cfg.reference_points > self.num_points else 0
+        self.reference_points = cfg.reference_points
 
     def sample(self, scans: list[np.ndarray], rng: np.random.Generator) -> SampledScans:
         """``scans``: each ``(n, >= C)`` valid rows of a scan -> their :class:`SampledScans`."""

@@ -30,19 +30,18 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import Field
 
 from hapose.config import StrictModel
 from hapose.errors import ConfigError, HaposeError
-from hapose.model.config import ModelConfig
-from hapose.model.sampling import SampledScans, ScanSampler
+
+if TYPE_CHECKING:
+    from hapose.model import ModelConfig, SampledScans, ScanSampler
 
 logger = logging.getLogger(__name__)
-
-Stitch = Literal["chain", "graph"]
 
 
 class PredictConfig(StrictModel):
@@ -53,27 +52,25 @@ class PredictConfig(StrictModel):
         window: W, scans per window, 2 to the training window (None: the training window).
         stride: S between window starts, 1 to W - 1 (None: W - 1, one shared scan).
         batch_size: windows per forward pass.
-        device: ``auto``, ``cpu`` or ``cuda``.
-        stitch: ``chain`` or ``graph``.
+        device: ``auto``, ``cpu`` or ``cuda`` (:func:`hapose.model.resolve_device`).
+        stitch: ``chain`` or ``graph`` (:data:`hapose.trajectories.STITCHERS`).
         seed: the point-sampling seed.
     """
 
     window: int | None = None
     stride: int | None = None
     batch_size: int = Field(16, ge=1)
-    device: Literal["auto", "cpu", "cuda"] = "auto"
+    device: str = "auto"
     stitch: str = "chain"
     seed: int = 0
 
     def resolve(self, model: ModelConfig) -> PredictConfig:
-        """The same with window, stride and device decided.
+        """The same with window and stride decided for a network of config ``model``.
 
         Raises:
-            ConfigError: a window the checkpoint cannot take, a stride that leaves a gap, an
-                unknown stitching, or ``cuda`` without a CUDA device.
+            ConfigError: a window the checkpoint cannot take, a stride that leaves a gap, or an
+                unknown stitching.
         """
-        from hapose.model.device import resolve_device
-
         W = model.window if self.window is None else self.window
         if not 2 <= W <= model.window:
             raise ConfigError(
@@ -86,7 +83,7 @@ class PredictConfig(StrictModel):
             )
         if self.stitch not in ("chain", "graph"):
             raise ConfigError(f"--stitch {self.stitch!r}: expected chain or graph")
-        return self.model_copy(update={"window": W, "stride": S, "device": resolve_device(self.device)})
+        return self.model_copy(update={"window": W, "stride": S})
 
 
 @dataclass
@@ -112,8 +109,8 @@ def file_sha256(path: Path) -> str:
 
 
 class _ScanReader:
-    """Map-style dataset: scan ``indices[k]`` of a stored sequence -> its :class:`SampledScans`
-    row, sampled with seed (seed, scan index)."""
+    """Map-style dataset: scan ``indices[k]`` of a stored sequence -> its sampled rows
+    ``(max(M, R), C)`` (:meth:`~hapose.model.ScanSampler.sample_rows`), with seed (seed, scan index)."""
 
     def __init__(self, location: str, name: str, indices: np.ndarray, sampler: ScanSampler, seed: int):
         self.location, self.name, self.indices, self.sampler, self.seed = location, name, indices, sampler, seed
@@ -142,7 +139,8 @@ def read_sampled_scans(
     progress: bool = False,
 ) -> SampledScans:
     """The model's input for scans ``indices`` of a stored sequence, in order: each sampled by
-    ``sampler`` with seed (seed, scan index); ``points`` ``(len(indices), M, C)``."""
+    ``sampler`` with seed (seed, scan index), so ``points`` is ``(len(indices), M, C)`` (and
+    ``reference`` ``(len(indices), R, C)`` for a model that reads one)."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
@@ -169,26 +167,23 @@ def predict_windows(
     """
     import torch
 
+    from hapose.model import SampledScans
     from hapose.trajectories import window_starts
 
     F = len(scans.points)
     w = min(window, F)
     starts = window_starts(F, w, min(stride, w - 1))
-    outputs: list[np.ndarray] = []
+    window_poses: list[np.ndarray] = []
     covered = 0
-
-    def windows(a: np.ndarray | None, chunk: list[int]):
-        return None if a is None else torch.from_numpy(np.stack([a[s : s + w] for s in chunk])).to(device)
-
     with torch.no_grad():
         for b in range(0, len(starts), batch_size):
             chunk = starts[b : b + batch_size]
-            pred = model(windows(scans.points, chunk), windows(scans.reference, chunk))
-            outputs.extend(pred.float().cpu().numpy().astype(np.float64))
+            batch = SampledScans.stack([scans.map(lambda a, s=s: a[s : s + w]) for s in chunk])
+            window_poses.extend(model(**batch.inputs(device)).float().cpu().numpy().astype(np.float64))
             if on_scans is not None:
                 on_scans(chunk[-1] + w - covered)
             covered = chunk[-1] + w
-    return starts, outputs
+    return starts, window_poses
 
 
 def run_predict(
@@ -207,7 +202,8 @@ def run_predict(
         store_location: a store written by ``hapose preprocess``.
         checkpoint: a checkpoint written by ``hapose train``.
         out_dir: where ``XX.txt`` and ``run.json`` go.
-        sequences: names; default every complete sequence.
+        sequences: names (a list: parse a selection such as ``"00,07"`` with
+            :func:`hapose.datasets.parse_sequences`); default every complete sequence.
         config: windows, batches, device, stitching and seed (:class:`PredictConfig`).
         num_workers: DataLoader workers reading scans.
 
@@ -216,15 +212,20 @@ def run_predict(
     """
     from tqdm.auto import tqdm
 
-    from hapose.model.checkpoint import load_model, model_config, read_checkpoint
+    from hapose.model import ScanSampler, load_model, read_checkpoint, resolve_device
+    from hapose.model.checkpoint import model_config
     from hapose.store import PoseStore
     from hapose.trajectories import STITCHERS, TrajectoryRun
 
+    if isinstance(sequences, str):
+        raise TypeError("sequences is a list of names; parse a selection with hapose.datasets.parse_sequences")
+    config = config or PredictConfig()
     store = PoseStore(store_location)
+    device = resolve_device(config.device)
     ckpt_path = Path(checkpoint)
     ckpt = read_checkpoint(ckpt_path)
     mcfg = model_config(ckpt)
-    cfg = (config or PredictConfig()).resolve(mcfg)
+    cfg = config.model_copy(update={"device": device}).resolve(mcfg)
     names = sequences or store.complete_sequences
     for name in names:
         store.sequence(name)  # raises naming what the store holds
@@ -248,30 +249,24 @@ def run_predict(
         t_read = time.perf_counter() - t0
         bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
         t1 = time.perf_counter()
-        starts, outputs = predict_windows(
+        starts, window_poses = predict_windows(
             model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update
         )
         bar.close()
         t_infer = time.perf_counter() - t1
-        T_valid = STITCHERS[cfg.stitch](len(indices), starts, outputs)
-        seconds = time.perf_counter() - t0
-        run.write_sequence(
-            name,
-            T_valid,
-            valid,
-            seq.array("timestamps"),
-            seq.T_cam0_velo,
-            {
-                "num_scans": int(len(valid)),
-                "windows": len(starts),
-                "missing_frames": [int(f) for f in seq.array("frame_ids")[~valid]],
-                "seconds": seconds,
-                "read_seconds": t_read,
-                "inference_seconds": t_infer,
-                "seconds_per_window": t_infer / len(starts),
-                "scans_per_second": len(valid) / seconds,
-            },
-        )
+        info = {
+            "num_scans": int(len(valid)),
+            "windows": len(starts),
+            "missing_frames": [int(f) for f in seq.array("frame_ids")[~valid]],
+            "read_seconds": t_read,
+            "inference_seconds": t_infer,
+            "seconds_per_window": t_infer / len(starts),
+        }
+        poses_velo = STITCHERS[cfg.stitch](len(indices), starts, window_poses)
+        run.write_sequence(name, poses_velo, valid, seq.array("timestamps"), seq.T_cam0_velo, info)
+        # the whole sequence, its trajectory file written
+        info["seconds"] = time.perf_counter() - t0
+        info["scans_per_second"] = len(valid) / info["seconds"]
     seconds = time.perf_counter() - t_all
     run.finish(
         parameters={**cfg.model_dump(mode="json"), "sampling": sampler.parameters()},

@@ -36,18 +36,18 @@ class TrajectoryRun:
         self.sequences: dict[str, dict] = {}
         self.scans = 0
 
-    def write_sequence(self, name: str, T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndarray,
+    def write_sequence(self, name: str, poses_velo: np.ndarray, valid: np.ndarray, timestamps: np.ndarray,
                        T_cam0_velo: np.ndarray, info: dict) -> Path:
         """Write ``XX.txt`` from the valid scans' poses (missing ones interpolated in time,
         :func:`~hapose.trajectories.stitch.drive_trajectory`) and keep ``info`` for run.json.
 
         Args:
-            T_valid: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
+            poses_velo: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
             valid: ``(F,)``; timestamps: ``(F,)`` s; T_cam0_velo: the extrinsic.
             info: the sequence's figures (``num_scans``, ``windows``, ``seconds_per_window``, ...).
         """
         path = write_kitti_poses(
-            self.out_dir / f"{name}.txt", drive_trajectory(T_valid, valid, timestamps, T_cam0_velo)
+            self.out_dir / f"{name}.txt", drive_trajectory(poses_velo, valid, timestamps, T_cam0_velo)
         )
         self.sequences[name] = info
         self.scans += len(valid)

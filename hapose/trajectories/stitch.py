@@ -90,12 +90,12 @@ STITCHERS = {"chain": stitch_chain, "graph": stitch_graph}
 
 
 def drive_trajectory(
-    T_valid: np.ndarray, valid: np.ndarray, timestamps: np.ndarray, T_cam0_velo: np.ndarray
+    poses_velo: np.ndarray, valid: np.ndarray, timestamps: np.ndarray, T_cam0_velo: np.ndarray
 ) -> np.ndarray:
     """The KITTI-format trajectory of a whole sequence from the poses of its valid scans.
 
     Args:
-        T_valid: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
+        poses_velo: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
         valid: ``(F,)`` which scans took part (False: missing, interpolated in time).
         timestamps: ``(F,)`` seconds.
         T_cam0_velo: the extrinsic.
@@ -105,7 +105,7 @@ def drive_trajectory(
         identity.
     """
     T_velo = np.full((len(valid), 4, 4), np.nan)
-    T_velo[valid] = T_valid
+    T_velo[valid] = poses_velo
     return velo_to_kitti_camera(interpolate_missing(T_velo, valid, timestamps), T_cam0_velo)
 
 

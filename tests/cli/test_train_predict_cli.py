@@ -74,6 +74,9 @@ def test_train_then_predict(sample_store, tiny_yaml, tmp_path):
     r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--window", 9, "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --window 9: the checkpoint was trained on windows of 4; use 2 to 4\n"
+    r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--device", "tpu", "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == "error: --device 'tpu': expected cpu, cuda or auto\n"
 
 
 def test_train_bad_input(sample_store, tiny_yaml, tmp_path):

@@ -111,6 +111,12 @@ def test_names_and_their_rules(three):
     a = ev("a.json", "open3d-multiway", {"00": (1, 0.1, 0.01, 1.0)}, params={"voxel_size": 0.05, "window": 10})
     b = ev("b.json", "open3d-multiway", {"00": (1, 0.1, 0.01, 1.0)}, params={"voxel_size": 0.5, "window": 10})
     assert method_names([a, b]) == ["open3d-multiway (voxel_size=0.05)", "open3d-multiway (voxel_size=0.5)"]
+    # hapose's run.json nests the model's sampling: the differing key is named in full
+    h = {"window": 10, "sampling": {"num_points": 256, "method": "random"}}
+    c = ev("c.json", "hapose", {"00": (1, 0.1, 0.01, 1.0)}, params=h)
+    h512 = {**h, "sampling": {**h["sampling"], "num_points": 512}}
+    d = ev("d.json", "hapose", {"00": (1, 0.1, 0.01, 1.0)}, params=h512)
+    assert method_names([c, d]) == ["hapose (sampling.num_points=256)", "hapose (sampling.num_points=512)"]
     with pytest.raises(ConfigError) as e:
         method_names([a, a])
     assert str(e.value) == "a.json and a.json are both named 'open3d-multiway'; name the rows with --names"

@@ -271,8 +271,14 @@ def test_a_denser_cross_scan_reference():
     _, s_y = n.scan_features(x, moved)
     assert [w for w in range(6) if not torch.allclose(s_x[:, w], s_y[:, w])] == [3]
     assert n(x, ref).shape == (2, 6, 4, 4)
-    # without reference rows a scan's own input is its reference
-    torch.testing.assert_close(n.scan_features(x)[1], n.scan_features(x, x)[1])
+    # the reference is required by a model that reads one ...
+    with pytest.raises(ValueError) as exc:
+        n(x)
+    assert str(exc.value) == ("the model reads a cross-scan reference of 96 points a scan; "
+                              "pass reference (hapose.model.ScanSampler samples it)")
+    # ... and a model without a denser one looks into the scans' own input points
+    own = ext(cross_scan={"reference": "previous"})
+    torch.testing.assert_close(own.scan_features(x)[1], own.scan_features(x, x)[1])
     with pytest.raises(
         ValueError, match="extensions.cross_scan.reference_points 32 is fewer than sampling.num_points 64"
     ):

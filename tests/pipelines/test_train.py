@@ -70,18 +70,44 @@ def test_presets():
         load_run_config("fast")
 
 
-def test_a_flat_model_key_names_its_new_place(tmp_path):
+def test_a_flat_model_config_is_read_as_sections_and_a_mixed_one_refused(tmp_path, caplog):
     old = tmp_path / "old.yaml"
-    old.write_text("model:\n  num_points: 512\n")
+    old.write_text("model:\n  num_points: 512\n  dgcnn_k: 16\n  cross_k: 8\n")
+    with caplog.at_level("WARNING"):
+        cfg = load_run_config("cpu", old)
+    assert (cfg.model.sampling.num_points, cfg.model.encoder.k, cfg.model.extensions.cross_scan.k) == (512, 16, 8)
+    cpu = load_run_config("cpu").model
+    assert cfg.model.extensions.cross_scan.reference_points == 1024 and cfg.model.decoder == cpu.decoder
+    assert f"{old}: the flat model config of earlier versions, read as " in caplog.text
+    old.write_text("model:\n  num_points: 512\n  encoder:\n    k: 8\n")
     with pytest.raises(ConfigError) as exc:
         load_run_config("cpu", old)
     assert str(exc.value) == (
         f"{old}: model.num_points is now model.sampling.num_points "
         "(the model config has sections; see docs/training.md)"
     )
-    old.write_text("model:\n  cross_points: 512\n")
+    old.write_text("model:\n  cross_points: 512\n  sampling:\n    method: voxel\n")
     with pytest.raises(ConfigError, match=r"model.cross_points is now model.extensions.cross_scan.reference_points"):
         load_run_config("cpu", old)
+    old.write_text("model: 5\n")
+    with pytest.raises(ConfigError) as exc:
+        load_run_config("cpu", old)
+    assert str(exc.value) == f"{old}: model must be a mapping of model options, found int"
+
+
+def test_the_config_yaml_of_a_run_from_before_the_sections_loads_as_its_checkpoint_reads(tmp_path):
+    """The run folder of commit aa1fc9e held its resolved config, flat, in config.yaml."""
+    from pathlib import Path
+
+    legacy = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints" / "variants.pt"
+    flat = torch.load(legacy, weights_only=False)["config"]
+    assert "dgcnn_k" in flat["model"]  # the file's own, untranslated config
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(flat))
+    from_yaml = load_run_config("cpu", tmp_path / "config.yaml")
+    from hapose.pipelines.train import RunConfig
+
+    assert from_yaml == RunConfig.model_validate(read_checkpoint(legacy)["config"])
+    assert from_yaml.model.extensions.decoder_difference.scale == 5.0 and from_yaml.model.extensions.mean_pool is False
 
 
 def test_weight_decay_groups_by_parameter_type():
@@ -274,6 +300,7 @@ def test_overfits_one_real_window(sample_store, tmp_path):
 def test_validation_splits_turning_from_straight_windows():
     """An identity "model" over one straight and one turning window (0.02 rad a scan): the turn's
     rotation error is the RMSE of 0.02 k over k = 0..9, the straight window's is zero."""
+    from hapose.model import SampledScans
     from hapose.pipelines.train import validate_windows
 
     class Still(torch.nn.Module):
@@ -285,7 +312,7 @@ def test_validation_splits_turning_from_straight_windows():
     turn = np.stack([make_se3(rotation_about_axis(z, 0.02 * k), [0.5 * k, 0, 0]) for k in range(10)])
     items = [
         {
-            "points": np.zeros((10, 8, 6), np.float32),
+            "scans": SampledScans(np.zeros((10, 8, 6), np.float32)),
             "poses": P.astype(np.float32),
             "sequence": "x",
             "start": 0,

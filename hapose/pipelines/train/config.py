@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import logging
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -11,8 +12,10 @@ from pydantic import Field, ValidationError
 
 from hapose.config import StrictModel, load_yaml_mapping, resolve_preset, validation_error
 from hapose.errors import ConfigError
-from hapose.model.config import ModelConfig, flat_key_hint
+from hapose.model.config import ModelConfig, flat_key_hint, from_flat_config, is_flat_config, is_mixed_config
 from hapose.model.loss import LossConfig
+
+logger = logging.getLogger(__name__)
 
 
 class AugmentConfig(StrictModel):
@@ -80,14 +83,34 @@ def _deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
+def _model_section(data: dict, source: str) -> dict:
+    """``data`` with its ``model`` section in sections: a flat one (a run folder's config.yaml
+    from before the sections) is translated, with a warning; one that mixes both forms is refused.
+    """
+    model = data.get("model")
+    if model is None:
+        return data
+    if not isinstance(model, dict):
+        raise ConfigError(f"{source}: model must be a mapping of model options, found {type(model).__name__}")
+    if is_mixed_config(model):
+        raise ConfigError(f"{source}: {flat_key_hint(model)} (the model config has sections; see docs/training.md)")
+    if not is_flat_config(model):
+        return data
+    sections = from_flat_config(model)
+    logger.warning("%s: the flat model config of earlier versions, read as %s (docs/training.md#older-names)",
+                   source, sections)
+    return {**data, "model": sections}
+
+
 def load_run_config(
     preset: str = "cpu", config_file: str | Path | None = None, overrides: dict | None = None
 ) -> RunConfig:
     """The preset's ``model`` and ``train`` sections, then a YAML file's, then explicit overrides.
 
     Raises:
-        ConfigError: a preset without those sections, an unknown key or a bad value (a key of the
-            flat model config of earlier versions is named with its new place).
+        ConfigError: a preset without those sections, an unknown key or a bad value, or a model
+            section that mixes the flat names of earlier versions with sections (a wholly flat
+            one, as in a run folder's config.yaml of those versions, is translated).
     """
     path = resolve_preset(preset)
     data = load_yaml_mapping(path)
@@ -100,10 +123,7 @@ def load_run_config(
         extra = load_yaml_mapping(cpath)
         if "model" in extra or "train" in extra:
             extra = {k: v for k, v in extra.items() if k in ("model", "train")}
-        hint = flat_key_hint(extra.get("model") or {})
-        if hint:
-            raise ConfigError(f"{cpath}: {hint} (the model config has sections; see docs/training.md)")
-        merged = _deep_merge(merged, extra)
+        merged = _deep_merge(merged, _model_section(extra, str(cpath)))
         sources.append(str(cpath))
     if overrides:
         merged = _deep_merge(merged, overrides)

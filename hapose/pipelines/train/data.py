@@ -14,7 +14,7 @@ import numpy as np
 from hapose.errors import StoreError
 from hapose.geometry import relative_to_first
 from hapose.model.config import ModelConfig
-from hapose.model.sampling import ScanSampler
+from hapose.model.sampling import SampledScans, ScanSampler
 from hapose.pipelines.train.augment import WindowAugmenter
 from hapose.pipelines.train.config import AugmentConfig
 
@@ -47,10 +47,11 @@ def valid_starts(scan_ok: np.ndarray, window: int, stride: int) -> np.ndarray:
 
 
 class WindowDataset:
-    """Windows of a store as ``{"points": (W, M, C) float32, "poses": (W, 4, 4) float32, ...}``.
+    """Windows of a store as ``{"scans": SampledScans, "poses": (W, 4, 4) float32, ...}``.
 
-    ``poses`` are GT ``T_first_k``; with a model whose cross-scan reference is denser than its
-    input, ``"reference"`` holds ``(W, R, C)`` too. Scans are read through
+    ``scans`` is the network's input (:class:`~hapose.model.sampling.SampledScans`: ``points``
+    ``(W, M, C)`` float32, and the denser cross-scan reference of a model that reads one);
+    ``poses`` are GT ``T_first_k``. Scans are read through
     :meth:`hapose.store.StoredSequence.scan` and sampled by the model's
     :class:`~hapose.model.sampling.ScanSampler`.
 
@@ -96,9 +97,6 @@ class WindowDataset:
         self.length = len(specs) if specs is not None else length
         self._opened: dict = {}  # StoredSequence by name, opened lazily in each DataLoader worker
 
-    def num_windows(self, stride: int = 1) -> int:
-        return sum(len(self._starts.get((n, stride), [])) for n in self.sequences)
-
     def __len__(self) -> int:
         return self.length
 
@@ -126,21 +124,17 @@ class WindowDataset:
         rows = self.sampler.sample_rows([seq.scan(int(i)) for i in indices], rng)
         T_first_k = relative_to_first(self._poses[spec.sequence][indices])
         rows, T_first_k = self.augment(rows, T_first_k, rng)
-        sampled = self.sampler.split(rows)
-        item = {"points": sampled.points, "poses": T_first_k.astype(np.float32), "sequence": spec.sequence,
+        return {"scans": self.sampler.split(rows), "poses": T_first_k.astype(np.float32), "sequence": spec.sequence,
                 "start": spec.start, "stride": spec.stride}
-        if sampled.reference is not None:
-            item["reference"] = sampled.reference
-        return item
 
 
 def collate(items: list[dict]) -> dict:
-    """Items of :class:`WindowDataset` -> a batch: tensors ``points`` ``(B, W, M, C)``, ``poses``
-    ``(B, W, 4, 4)`` (and ``reference`` ``(B, W, R, C)``), lists of the rest."""
+    """Items of :class:`WindowDataset` -> a batch: ``scans`` (:class:`SampledScans` of torch
+    tensors ``(B, W, ...)``), ``poses`` ``(B, W, 4, 4)``, lists of the rest."""
     import torch
 
-    batch = {key: torch.from_numpy(np.stack([it[key] for it in items])) for key in ("points", "poses", "reference")
-             if key in items[0]}
-    for key in ("sequence", "start", "stride"):
-        batch[key] = [it[key] for it in items]
-    return batch
+    return {
+        "scans": SampledScans.stack([it["scans"] for it in items]).map(torch.from_numpy),
+        "poses": torch.from_numpy(np.stack([it["poses"] for it in items])),
+        **{key: [it[key] for it in items] for key in ("sequence", "start", "stride")},
+    }

@@ -19,33 +19,45 @@ def due(step: int, every: int, last: int) -> bool:
 
 
 class MetricsLog:
-    """``metrics.jsonl``: one JSON object a line, appended and flushed as it comes."""
+    """``metrics.jsonl``: one JSON object a line, appended and flushed as it comes; a context
+    manager that closes the file."""
 
     def __init__(self, path: Path):
         self.path = path
-        self._file = None
+        self._file = path.open("a")
 
     def write(self, event: dict) -> None:
-        if self._file is None:
-            self._file = self.path.open("a")
         self._file.write(json.dumps(event) + "\n")
         self._file.flush()
 
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+    def __enter__(self) -> MetricsLog:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._file.close()
 
 
 class EMAHook(Hook):
-    """Updates the weights' moving average (a ``torch.optim.swa_utils.AveragedModel``) after
-    every step."""
+    """The weights' exponential moving average (:func:`~hapose.pipelines.train.schedule.ema_update`),
+    updated after every step; ``module`` is the averaged network, which validation and
+    prediction use, and checkpoints keep it under ``ema``."""
 
-    def __init__(self, average):
-        self.average = average
+    def __init__(self, model, decay: float):
+        from torch.optim.swa_utils import AveragedModel
+
+        from hapose.pipelines.train.schedule import ema_update
+
+        self.average = AveragedModel(model, multi_avg_fn=lambda avg, new, n: ema_update(avg, new, n, decay))
+        self.module = self.average.module
 
     def after_step(self) -> None:
         self.average.update_parameters(self.trainer.model)
+
+    def state_dict(self) -> dict:
+        return {"ema": self.average.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.average.load_state_dict(state["ema"])
 
 
 class MetricsHook(Hook):
@@ -54,6 +66,7 @@ class MetricsHook(Hook):
 
     def __init__(self, log: MetricsLog, every: int, last_step: int):
         self.log, self.every, self.last_step = log, every, last_step
+        self.rate = 0.0
 
     def before_train(self) -> None:
         self.t_start = self.t_log = time.perf_counter()
@@ -70,9 +83,6 @@ class MetricsHook(Hook):
                         "loss_rotation": r.rotation, "grad_norm": r.grad_norm, "lr": r.lr,
                         "windows_per_s": self.rate, "elapsed_s": now - self.t_start})
         self.t_log, self.windows = now, 0
-
-    def after_train(self) -> None:
-        self.log.close()
 
 
 class ProgressHook(Hook):
@@ -99,7 +109,7 @@ class ProgressHook(Hook):
 
 class ValidationHook(Hook):
     """Every ``every`` steps, the window APE on the validation windows
-    (:func:`~hapose.pipelines.train.validation.validate_windows`) of ``model()`` (the moving
+    (:func:`~hapose.pipelines.train.validation.validate_windows`) of ``model`` (the moving
     average when the run keeps one), as a ``val`` event; ``last`` keeps the latest result."""
 
     def __init__(
@@ -125,18 +135,18 @@ class ValidationHook(Hook):
         if not due(step, self.every, self.last_step):
             return
         self.last = validate_windows(
-            self.model(), self.dataset, self.device, batch_size=self.batch_size, guesses=self.guesses
+            self.model, self.dataset, self.device, batch_size=self.batch_size, guesses=self.guesses
         )
         self.log.write({"event": "val", "step": step, **self.last.to_dict()})
         self.trainer.model.train()
 
 
 class CheckpointHook(Hook):
-    """Every ``every`` steps, ``step_XXXXXXX.pt`` and ``last.pt`` (written atomically) from
-    ``state()``: the trainer's state plus the run's own record."""
+    """Every ``every`` steps, ``step_XXXXXXX.pt`` and ``last.pt`` (written atomically): the run's
+    own record (``record``: version, config, store), the trainer's state and every hook's."""
 
-    def __init__(self, directory: Path, state, *, every: int, last_step: int):
-        self.directory, self.state, self.every, self.last_step = directory, state, every, last_step
+    def __init__(self, directory: Path, record: dict, *, every: int, last_step: int):
+        self.directory, self.record, self.every, self.last_step = directory, record, every, last_step
 
     def after_step(self) -> None:
         from hapose.model.checkpoint import write_checkpoint
@@ -144,6 +154,8 @@ class CheckpointHook(Hook):
         step = self.trainer.step
         if not due(step, self.every, self.last_step):
             return
-        state = self.state()
+        state = {**self.record, **self.trainer.state_dict(), "ema": None}
+        for hook in self.trainer.hooks:
+            state.update(hook.state_dict())
         write_checkpoint(self.directory / f"step_{step:07d}.pt", state)
         write_checkpoint(self.directory / "last.pt", state)

@@ -118,7 +118,6 @@ def run_train(
         ValidationHook,
     )
     from hapose.pipelines.train.optim import build_optimizer
-    from hapose.pipelines.train.schedule import ema_update
     from hapose.pipelines.train.trainer import Trainer
     from hapose.pipelines.train.validation import blind_guesses, mean_motion, validation_windows
     from hapose.store import PoseStore
@@ -153,17 +152,6 @@ def run_train(
     ckpt_dir.mkdir(parents=True, exist_ok=True)
 
     device = resolve_device(tcfg.device)
-    torch.manual_seed(tcfg.seed)
-    model = HAPoseNet(mcfg).to(device)
-    opt, sched = build_optimizer(model, tcfg)
-    # Small CPU batches make the weights jitter from step to step (the predicted scale of a window
-    # moved by a factor of 2 between checkpoints): validation and prediction use an average.
-    ema = None
-    if tcfg.ema_decay:
-        from torch.optim.swa_utils import AveragedModel
-
-        ema = AveragedModel(model, multi_avg_fn=lambda avg, new, n: ema_update(avg, new, n, tcfg.ema_decay))
-
     start_state = None
     if resume:
         start_state = read_checkpoint(last, device)
@@ -171,25 +159,9 @@ def run_train(
     start_step = int(start_state["step"]) if start_state else 0
     (run_dir / "config.yaml").write_text(dump_yaml(config))
 
-    log = MetricsLog(run_dir / "metrics.jsonl")
-    metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
-    hooks = [*([EMAHook(ema)] if ema is not None else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
-    validation = None
-    if val_specs:
-        val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1, specs=val_specs)
-        guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
-        validation = ValidationHook(
-            val_ds,
-            guesses,
-            lambda: ema.module if ema is not None else model,
-            log,
-            every=tcfg.val_every,
-            last_step=tcfg.steps,
-            batch_size=tcfg.batch_size,
-            device=device,
-        )
-        hooks.append(validation)
-
+    torch.manual_seed(tcfg.seed)
+    model = HAPoseNet(mcfg).to(device)
+    opt, sched = build_optimizer(model, tcfg)
     loader = DataLoader(
         ds,
         batch_size=tcfg.batch_size,
@@ -199,24 +171,28 @@ def run_train(
         collate_fn=collate,
         prefetch_factor=4 if tcfg.num_workers else None,
     )
-    trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp, grad_clip=tcfg.grad_clip)
-
-    def state() -> dict:
-        return {
-            "hapose_version": hapose.__version__,
-            "config": resolved,
-            "store_fingerprint": store.fingerprint,
-            **trainer.state_dict(),
-            "ema": ema.state_dict() if ema is not None else None,
-        }
-
-    trainer.hooks = [*hooks, CheckpointHook(ckpt_dir, state, every=tcfg.checkpoint_every, last_step=tcfg.steps)]
-    if start_state is not None:
-        trainer.load_state_dict(start_state)
-        if ema is not None:
-            ema.load_state_dict(start_state["ema"])
-    t_start = time.perf_counter()
-    trainer.train()
+    with MetricsLog(run_dir / "metrics.jsonl") as log:
+        # Small CPU batches make the weights jitter from step to step (the predicted scale of a
+        # window moved by a factor of 2 between checkpoints): validation and prediction use an average.
+        ema = EMAHook(model, tcfg.ema_decay) if tcfg.ema_decay else None
+        metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
+        hooks = [*([ema] if ema else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
+        validation = None
+        if val_specs:
+            val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1,
+                                   specs=val_specs)
+            guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
+            validation = ValidationHook(val_ds, guesses, ema.module if ema else model, log, every=tcfg.val_every,
+                                        last_step=tcfg.steps, batch_size=tcfg.batch_size, device=device)
+            hooks.append(validation)
+        record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint}
+        hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps))
+        trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp,
+                          grad_clip=tcfg.grad_clip, hooks=hooks)
+        if start_state is not None:
+            trainer.load_state_dict(start_state)
+        t_start = time.perf_counter()
+        trainer.train()
     seconds = time.perf_counter() - t_start
     done = trainer.step - start_step
     return TrainReport(

@@ -1,4 +1,5 @@
-"""The learning-rate schedule and the weights' moving average: pure functions of the step."""
+"""The learning-rate schedule and the weights' moving average, as functions of the step (and
+the average's in-place update)."""
 
 from __future__ import annotations
 

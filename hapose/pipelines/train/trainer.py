@@ -42,6 +42,13 @@ class Hook:
     def before_train(self) -> None:
         """Once, before the first step (of this process: after a resume, at the resumed step)."""
 
+    def state_dict(self) -> dict:
+        """What the hook keeps in a checkpoint (``{}``: nothing)."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from a checkpoint's record (the whole checkpoint dict)."""
+
     def after_step(self) -> None:
         """After each step; ``self.trainer.step`` is the number of steps done, ``.last`` its result."""
 
@@ -60,17 +67,16 @@ class Trainer:
         device: ``cpu`` or ``cuda``.
         amp: mixed precision (CUDA only; bfloat16 where supported, else float16 with a scaler).
         grad_clip: the gradients' norm is clipped to this.
-        step: steps already done (a resumed run).
         hooks: called in this order after every step.
     """
 
     def __init__(self, model, optimizer, scheduler, loader, *, loss: LossConfig, device: str, amp: bool,
-                 grad_clip: float, step: int = 0, hooks: list[Hook] = ()):
+                 grad_clip: float, hooks: list[Hook] = ()):
         import torch
 
         self.model, self.optimizer, self.scheduler, self.loader = model, optimizer, scheduler, loader
         self.loss_cfg, self.device, self.grad_clip = loss, device, grad_clip
-        self.step = step
+        self.step = 0
         self.last: StepResult | None = None
         self.hooks = list(hooks)
         self.use_amp = amp and device == "cuda"
@@ -79,10 +85,10 @@ class Trainer:
 
     def train(self) -> None:
         """Run the remaining steps with the hooks around them."""
-        for hook in self.hooks:
-            hook.trainer = self
-            hook.before_train()
         try:
+            for hook in self.hooks:
+                hook.trainer = self
+                hook.before_train()
             self.model.train()
             for batch in self.loader:
                 self.last = self.run_step(batch)
@@ -103,11 +109,10 @@ class Trainer:
 
         from hapose.model.loss import pose_loss
 
-        points = batch["points"].to(self.device, non_blocking=True)
-        reference = batch["reference"].to(self.device, non_blocking=True) if "reference" in batch else None
+        inputs = batch["scans"].inputs(self.device)
         gt = batch["poses"].to(self.device, non_blocking=True)
         with torch.autocast(device_type=self.device, dtype=self.amp_dtype, enabled=self.use_amp):
-            pred = self.model(points, reference)
+            pred = self.model(**inputs)
         loss, parts = pose_loss(pred, gt, self.loss_cfg)
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(loss).backward()
@@ -122,7 +127,7 @@ class Trainer:
                 f"training diverged at step {self.step + 1} (loss {value}); lower train.lr or raise warmup_steps"
             )
         return StepResult(value, parts["translation"], parts["rotation"], float(grad_norm),
-                          self.scheduler.get_last_lr()[0], int(points.shape[0]))
+                          self.scheduler.get_last_lr()[0], int(gt.shape[0]))
 
     def state_dict(self) -> dict:
         """The trainer's part of a checkpoint: step, weights, optimiser, scheduler, scaler, RNG."""
@@ -133,7 +138,7 @@ class Trainer:
                 "rng": {"torch": torch.get_rng_state()}}
 
     def load_state_dict(self, state: dict) -> None:
-        """Continue from :meth:`state_dict`'s record exactly."""
+        """Continue from :meth:`state_dict`'s record (and each hook's) exactly."""
         import torch
 
         self.model.load_state_dict(state["model"])
@@ -142,3 +147,5 @@ class Trainer:
         self.scaler.load_state_dict(state["scaler"])
         torch.set_rng_state(state["rng"]["torch"])
         self.step = int(state["step"])
+        for hook in self.hooks:
+            hook.load_state_dict(state)

@@ -20,13 +20,13 @@ def is_turning(T_first_k: np.ndarray) -> bool:
     return bool(rotation_angle(relative_to_first(T_first_k)[-1, :3, :3]) > TURN_THRESHOLD)
 
 
-def mean_motion(poses_by_seq: list[np.ndarray]) -> np.ndarray:
-    """The mean per-scan motion of training sequences, ``(4, 4)``.
+def mean_motion(poses_velo_by_seq: list[np.ndarray]) -> np.ndarray:
+    """The mean per-scan motion of training sequences (their ``(F, 4, 4)`` GT), ``(4, 4)``.
 
     Translation: the mean of consecutive relative translations; rotation: the chordal mean of the
     relative rotations (projected back onto SO(3)).
     """
-    rel = np.concatenate([consecutive_relative(p) for p in poses_by_seq if len(p) > 1])
+    rel = np.concatenate([consecutive_relative(p) for p in poses_velo_by_seq if len(p) > 1])
     U, _, Vt = np.linalg.svd(rel[:, :3, :3].mean(axis=0))
     R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
     return make_se3(R, rel[:, :3, 3].mean(axis=0))
@@ -115,8 +115,7 @@ def validate_windows(model, dataset, device: str, *, batch_size: int = 8, guesse
     with torch.no_grad():
         for start in range(0, len(dataset), batch_size):
             batch = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
-            reference = batch["reference"].to(device) if "reference" in batch else None
-            pred = model(batch["points"].to(device), reference).float().cpu().numpy().astype(np.float64)
+            pred = model(**batch["scans"].inputs(device)).float().cpu().numpy().astype(np.float64)
             gt = batch["poses"].numpy().astype(np.float64)
             for p, g in zip(pred, gt):
                 turning.append(is_turning(g))

@@ -41,8 +41,8 @@ def test_evenly_spaced_windows():
 def test_items_are_deterministic_and_relative_to_the_first_scan(sample_store):
     ds = dataset(sample_store, ["00", "03"], window=5, num_points=32, length=10, seed=3, strides=(1, 2))
     a, b = ds[4], ds[4]
-    np.testing.assert_array_equal(a["points"], b["points"])
-    assert a["points"].shape == (5, 32, 6) and a["poses"].shape == (5, 4, 4)
+    np.testing.assert_array_equal(a["scans"].points, b["scans"].points)
+    assert a["scans"].points.shape == (5, 32, 6) and a["poses"].shape == (5, 4, 4)
     np.testing.assert_allclose(a["poses"][0], np.eye(4), atol=1e-6)
     from hapose.store import PoseStore
 
@@ -57,7 +57,7 @@ def test_rotation_about_z_moves_points_and_gt_alike(sample_store):
     kw = dict(window=4, num_points=64, seed=1, specs=[WindowSpec("07", 2, 2, 4)])
     plain = dataset(sample_store, ["07"], **kw)[0]
     rot = dataset(sample_store, ["07"], rotate_z=True, **kw)[0]
-    p, q = plain["points"].astype(np.float64), rot["points"].astype(np.float64)
+    p, q = plain["scans"].points.astype(np.float64), rot["scans"].points.astype(np.float64)
     np.testing.assert_allclose(q[..., 2], p[..., 2], atol=1e-5)  # about z: heights unchanged
     # Recover the rotation from the points, then check the GT was conjugated by it.
     H = p[0, :, :2].T @ q[0, :, :2]
@@ -103,7 +103,7 @@ def test_yaw_rate_in_the_dataset(sample_store):
     kw = dict(window=4, num_points=64, seed=1, specs=[WindowSpec("07", 0, 1, 4)])
     plain = dataset(sample_store, ["07"], **kw)[0]
     turned = dataset(sample_store, ["07"], yaw_rate=0.1, yaw_fraction=1.0, **kw)[0]
-    np.testing.assert_array_equal(turned["points"][0], plain["points"][0])
+    np.testing.assert_array_equal(turned["scans"].points[0], plain["scans"].points[0])
     yaw = lambda T: np.arctan2(T[:, 1, 0], T[:, 0, 0])  # noqa: E731
     steps = np.diff(yaw(turned["poses"]) - yaw(plain["poses"]))
     assert abs(steps[0]) > 1e-3 and np.allclose(steps, steps[0], atol=1e-5) and abs(steps[0]) <= 0.1
@@ -121,9 +121,9 @@ def test_reversed_windows_play_the_scans_and_the_gt_backwards(sample_store):
     assert back["poses"][3, 0, 3] < -0.3 < 0.3 < plain["poses"][3, 0, 3]  # 07 drives forward (+x)
     scan = lambda i: np.asarray(PoseStore(sample_store).root["07"]["points"][i])  # noqa: E731
     rows = lambda pts, i: {tuple(r) for r in np.round(scan(i)[:, :3], 4)} >= {tuple(r) for r in np.round(pts[:, :3], 4)}  # noqa: E731
-    assert rows(back["points"][0], 7) and rows(back["points"][3], 1)
+    assert rows(back["scans"].points[0], 7) and rows(back["scans"].points[3], 1)
     never = dataset(sample_store, ["07"], reverse=0.0, **kw)[0]
-    np.testing.assert_array_equal(never["points"], plain["points"])
+    np.testing.assert_array_equal(never["scans"].points, plain["scans"].points)
 
 
 @pytest.mark.kitti
@@ -132,7 +132,7 @@ def test_stride_zero_is_a_stopped_car(sample_store):
     item = ds[0]
     np.testing.assert_allclose(item["poses"], np.broadcast_to(np.eye(4), (5, 4, 4)), atol=1e-12)
     # the same scan, sampled anew for each copy
-    assert item["stride"] == 0 and not np.array_equal(item["points"][0], item["points"][1])
+    assert item["stride"] == 0 and not np.array_equal(item["scans"].points[0], item["scans"].points[1])
 
 
 def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
@@ -163,12 +163,12 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
 def test_a_model_with_a_denser_cross_scan_reference_gets_its_rows(sample_store):
     mcfg = cross_scan_model(5, 128)
     item = WindowDataset(str(sample_store), ["00"], mcfg, length=2, seed=1)[0]
-    assert item["points"].shape == (5, 32, 6) and item["reference"].shape == (5, 128, 6)
-    np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
-    for scan in item["reference"]:
+    assert item["scans"].points.shape == (5, 32, 6) and item["scans"].reference.shape == (5, 128, 6)
+    np.testing.assert_array_equal(item["scans"].points, item["scans"].reference[:, :32])
+    for scan in item["scans"].reference:
         assert len(np.unique(scan, axis=0)) == 128  # drawn without replacement, lead and rest apart
     plain = mcfg.model_copy(update={"extensions": mcfg.extensions.model_copy(update={"cross_scan": None})})
-    assert "reference" not in WindowDataset(str(sample_store), ["00"], plain, length=2, seed=1)[0]
+    assert WindowDataset(str(sample_store), ["00"], plain, length=2, seed=1)[0]["scans"].reference is None
 
 
 @pytest.mark.kitti
@@ -176,4 +176,4 @@ def test_augmentations_move_the_reference_rows_with_the_points(sample_store):
     mcfg = cross_scan_model(4, 64)
     aug = AugmentConfig(strides=(1,), rotate_z=True, yaw_rate=0.1, yaw_fraction=1.0, speed=0.5)
     item = WindowDataset(str(sample_store), ["07"], mcfg, augment=aug, length=1, seed=4)[0]
-    np.testing.assert_array_equal(item["points"], item["reference"][:, :32])
+    np.testing.assert_array_equal(item["scans"].points, item["scans"].reference[:, :32])
