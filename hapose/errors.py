@@ -50,3 +50,7 @@ class CheckpointNotFoundError(HaposeError, FileNotFoundError):
 
 class CheckpointError(HaposeError, ValueError):
     """A file is not a hapose checkpoint, or holds a config this hapose cannot build."""
+
+
+class OutputError(HaposeError, OSError):
+    """An output folder or file cannot be written where it is asked (a file where a folder goes)."""

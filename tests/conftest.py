@@ -99,3 +99,14 @@ def sample_store(kitti_sample, dask_client, tmp_path_factory) -> Path:
     loc = tmp_path_factory.mktemp("sample-store") / "store.zarr"
     run_preprocess(kitti_sample, loc, config=load_preprocess_config("fast"), client=dask_client, progress=False)
     return loc
+
+
+@pytest.fixture
+def umask_027():
+    """The test runs under umask 027 (files 0640, not the 0644 of the usual 022), then the old
+    umask is back."""
+    old = os.umask(0o027)
+    try:
+        yield 0o640
+    finally:
+        os.umask(old)

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -64,10 +64,19 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
     The text goes to a temporary file in the same folder, is flushed to disk, then renamed over
     ``path``, even if the writer is killed half-way, ``path`` holds the old or the new content.
+    The file's mode is what the umask leaves of 0666 (0644 under umask 022), as for any file a
+    tool creates.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    while True:
+        # os.open with mode 0o666 lets the kernel apply the umask (tempfile.mkstemp makes 0600).
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)

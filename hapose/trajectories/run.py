@@ -15,23 +15,47 @@ from pathlib import Path
 import numpy as np
 
 import hapose
+from hapose.errors import OutputError
 from hapose.trajectories.kitti_format import write_kitti_poses, write_text_atomic
 from hapose.trajectories.stitch import drive_trajectory
 
 FRAME = "KITTI camera 0: T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)"
 
 
+def make_output_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` (and its parents) unless it is a folder already.
+
+    Raises:
+        OutputError: it, or a folder above it, is a file, or it cannot be created.
+    """
+    for p in (out_dir, *out_dir.parents):
+        if p.exists() and not p.is_dir():
+            what = "a file" if p.is_file() else "not a folder"
+            where = "" if p == out_dir else f" (in {out_dir})"
+            raise OutputError(
+                f"{p} is {what}{where}; expected a folder for XX.txt and run.json: choose another OUT_DIR"
+            )
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir} cannot be created ({exc.strerror}); choose another OUT_DIR") from None
+
+
 class TrajectoryRun:
     """Writes one run folder: :meth:`write_sequence` for each sequence, then :meth:`finish`.
 
     Args:
-        out_dir: the folder (created when missing).
+        out_dir: the folder (created with its parents when missing; an existing one is written
+            into, its other files left as they are).
         method: the method's name (``hapose``, ``kiss-icp``, ...).
+
+    Raises:
+        OutputError: ``out_dir`` or a folder above it is a file, or it cannot be created.
     """
 
     def __init__(self, out_dir: str | Path, method: str):
         self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        make_output_dir(self.out_dir)
         self.method = method
         self.sequences: dict[str, dict] = {}
         self.scans = 0

@@ -158,3 +158,19 @@ def test_missing_sequence_lists_what_exists(kitti_sample, tmp_path):
         f"error: {kitti_sample / 'sequences' / '09'} does not exist or has no velodyne folder; "
         f"sequences available under {kitti_sample}: 00, 03, 05, 07\n"
     )
+
+
+def test_out_dir_that_is_a_file_and_a_window_of_0(tiny_kitti, tmp_path):
+    (tmp_path / "out.txt").write_text("mine\n")
+    r = invoke("baseline", "kiss-icp", tiny_kitti, tmp_path / "out.txt", "-q")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {tmp_path / 'out.txt'} is a file; expected a folder for XX.txt and run.json: choose another OUT_DIR\n"
+    )
+    assert (tmp_path / "out.txt").read_text() == "mine\n"
+    r = invoke("baseline", "kiss-icp", tiny_kitti, tmp_path / "out", "-W", 0)
+    assert (r.exit_code, r.stderr) == (
+        2,
+        "error: --window 0: a window needs at least 2 scans (the seed paper's is 10)\n",
+    )
+    assert not (tmp_path / "out").exists()

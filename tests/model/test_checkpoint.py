@@ -198,3 +198,10 @@ def test_checkpoint_errors(tmp_path):
     assert str(exc.value) == (
         f"{tmp_path / 'bad.pt'}: model config: encoder.k: Input should be greater than or equal to 1"
     )
+
+
+def test_a_checkpoint_file_takes_the_umask(tmp_path, umask_027):
+    import stat
+
+    path = write_checkpoint(tmp_path / "a.pt", {"config": {"model": ModelConfig().model_dump(mode="json")}})
+    assert stat.S_IMODE(path.stat().st_mode) == umask_027

@@ -47,3 +47,29 @@ def test_errors_name_file_and_line(tmp_path):
     with pytest.raises(InvalidDatasetError) as exc:
         read_kitti_poses(p)
     assert str(exc.value) == f"{p} holds no pose; KITTI pose files have one line per scan"
+
+
+def test_written_files_take_the_umask_and_a_file_is_no_out_dir(tmp_path, umask_027):
+    import stat
+
+    from hapose.errors import OutputError
+    from hapose.trajectories import TrajectoryRun
+
+    run = TrajectoryRun(tmp_path / "run", "test")
+    run.write_sequence("00", np.tile(np.eye(4), (3, 1, 1)), np.ones(3, bool), np.arange(3) * 0.1, np.eye(4), {})
+    run.finish(parameters={}, sources={}, seconds=1.0)
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["00.txt", "run.json"]
+    for name in ("00.txt", "run.json"):
+        assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == umask_027 == 0o640, name
+
+    (tmp_path / "file").write_text("mine\n")
+    for out, line in (
+        (tmp_path / "file", f"{tmp_path / 'file'} is a file; expected a folder for XX.txt and run.json: "
+                            "choose another OUT_DIR"),
+        (tmp_path / "file" / "sub", f"{tmp_path / 'file'} is a file (in {tmp_path / 'file' / 'sub'}); expected a "
+                                    "folder for XX.txt and run.json: choose another OUT_DIR"),
+    ):
+        with pytest.raises(OutputError) as exc:
+            TrajectoryRun(out, "test")
+        assert str(exc.value) == line and isinstance(exc.value, OSError)
+    assert (tmp_path / "file").read_text() == "mine\n"
