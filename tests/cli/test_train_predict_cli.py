@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from typer.testing import CliRunner
 
@@ -58,13 +60,28 @@ def test_train_then_predict(sample_store, tiny_yaml, tmp_path):
     r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 3, "--val-sequences", "07", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == f"error: {run} already holds a run; pass --resume to continue it or choose a new RUN_DIR\n"
-    r = invoke(
-        "train", sample_store, run, "--config", tiny_yaml, "--steps", 5, "--val-sequences", "07", "--resume", "--quiet"
-    )
+    # A longer run on another device resumes (steps 4 and 5, the schedule of 5 steps); other changes do not.
+    r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 5, "--val-sequences", "07", "--resume",
+               "--device", "cpu", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert r.stdout.startswith("trained 5 steps in ")
+    steps = [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 3, 4, 5, 5]  # train events 1-5, validations at 3 and 5
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["last.pt", "step_0000003.pt", "step_0000005.pt"]
+    r = invoke("train", sample_store, run, "--config", tiny_yaml, "--steps", 4, "--val-sequences", "07", "--resume",
+               "--quiet")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {run / 'checkpoints' / 'last.pt'} was trained with another config (train.steps is 3 in the "
-        "checkpoint, 5 now); resume with the run's own config.yaml or start a new RUN_DIR\n"
+        f"error: {run / 'checkpoints' / 'last.pt'} is at step 5, past train.steps 4; resume with --steps 5 or more\n"
+    )
+    faster = tmp_path / "lr.yaml"
+    faster.write_text(TINY + "  lr: 0.5\n")
+    r = invoke("train", sample_store, run, "--config", faster, "--steps", 5, "--val-sequences", "07", "--resume",
+               "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {run / 'checkpoints' / 'last.pt'} was trained with another config (train.lr is 0.001 in the "
+        "checkpoint, 0.5 now); resume with the run's own config.yaml or start a new RUN_DIR\n"
     )
     out = tmp_path / "pred"
     r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--sequences", "03,07", "--quiet")
@@ -96,3 +113,4 @@ def test_train_bad_input(sample_store, tiny_yaml, tmp_path):
     r = invoke("train", sample_store, tmp_path / "r", "--device", "tpu", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --device 'tpu': expected cpu or cuda\n"
+

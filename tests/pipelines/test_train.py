@@ -352,3 +352,108 @@ def test_validation_windows_skip_missing_scans():
     store = SimpleNamespace(sequence=lambda name: SimpleNamespace(array=lambda key: ok))
     starts = [s.start for s in validation_windows(store, ["07"], 10, 4)]
     assert starts == [0, 20, 30]  # evenly spread 0, 10, 20, 30; the window at 10 holds scan 12
+
+
+@pytest.mark.kitti
+def test_resume_may_change_the_length_and_the_device_and_nothing_else(sample_store, tmp_path, umask_027):
+    import stat
+
+    from hapose.store import PoseStore
+
+    run = tmp_path / "run"
+    run_train(sample_store, run, tiny(), progress=False)  # 4 steps, device auto
+    last = run / "checkpoints" / "last.pt"
+    for path in (run / "config.yaml", run / "metrics.jsonl", last, run / "checkpoints" / "step_0000002.pt"):
+        assert stat.S_IMODE(path.stat().st_mode) == umask_027, path  # as the umask says, like any tool's files
+    store = PoseStore(sample_store)
+    ckpt = read_checkpoint(last)
+    assert ckpt["preprocess_config"] == store.attrs["preprocess_config"] and ckpt["channels"] == store.channels
+
+    # A longer schedule on another device value: steps 5 and 6 follow the cosine of 6 steps.
+    longer = tiny(steps=6, device="cpu")
+    report = run_train(sample_store, run, longer, resume=True, progress=False)
+    assert report.steps == 6
+    events = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    train = [e for e in events if e["event"] == "train"]
+    assert [e["step"] for e in train] == [1, 2, 3, 4, 5, 6]
+    assert [e["step"] for e in events if e["event"] == "val"] == [2, 4, 6]
+    for e in train[4:]:
+        assert e["lr"] == pytest.approx(1e-3 * lr_factor(e["step"], longer.train), rel=1e-12)
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
+        "last.pt", "step_0000002.pt", "step_0000004.pt", "step_0000006.pt"]
+    assert read_checkpoint(last)["step"] == 6 and read_checkpoint(last)["config"]["train"]["steps"] == 6
+    assert yaml.safe_load((run / "config.yaml").read_text())["train"]["steps"] == 6
+
+    # Back to auto, 2 steps more.
+    assert run_train(sample_store, run, tiny(steps=8, device="auto"), resume=True, progress=False).steps == 8
+
+    # A length that ends before the checkpoint, and any other change, are refused.
+    with pytest.raises(HaposeError) as exc:
+        run_train(sample_store, run, tiny(steps=7), resume=True, progress=False)
+    assert str(exc.value) == f"{last} is at step 8, past train.steps 7; resume with --steps 8 or more"
+    with pytest.raises(HaposeError) as exc:
+        run_train(sample_store, run, tiny(steps=10, lr=0.5), resume=True, progress=False)
+    assert str(exc.value) == (
+        f"{last} was trained with another config (train.lr is 0.001 in the checkpoint, 0.5 now); resume with "
+        "the run's own config.yaml or start a new RUN_DIR"
+    )
+    assert read_checkpoint(last)["step"] == 8
+
+
+def test_a_resumed_schedule_of_another_length_sets_the_rate_of_the_current_step():
+    from hapose.pipelines.train.optim import build_optimizer, restart_schedule
+
+    net = torch.nn.Linear(3, 3)
+    short = TrainConfig(steps=4, warmup_steps=1, lr=1e-3)
+    opt, sched = build_optimizer(net, short)
+    for _ in range(4):
+        opt.step()
+        sched.step()
+    state = {"optimizer": opt.state_dict(), "scheduler": sched.state_dict()}
+    assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * short.min_lr_ratio)  # the end of 4 steps
+
+    for steps in (4, 10):
+        cfg = TrainConfig(steps=steps, warmup_steps=1, lr=1e-3)
+        opt, sched = build_optimizer(net, cfg)
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        restart_schedule(opt, sched)
+        want = 1e-3 * lr_factor(4, cfg)
+        assert [g["lr"] for g in opt.param_groups] == [want, want] and sched.get_last_lr() == [want, want]
+    assert want > 5 * 1e-3 * short.min_lr_ratio  # 4 of 10 steps: well above the floor
+
+
+def _batch(points: torch.Tensor) -> dict:
+    from hapose.model import SampledScans
+
+    return {"scans": SampledScans(points), "poses": torch.eye(4).expand(len(points), 4, 4, 4).clone(),
+            "sequence": ["07", "00"], "start": [2, 5], "stride": [1, 1]}
+
+
+def test_a_non_finite_loss_names_non_finite_points_before_blaming_the_learning_rate():
+    from hapose.model import HAPoseNet, ModelConfig
+    from hapose.pipelines.train.optim import build_optimizer
+    from hapose.pipelines.train.trainer import Trainer
+
+    cfg = tiny()
+    torch.manual_seed(0)
+    net = HAPoseNet(ModelConfig.model_validate(TINY_MODEL))
+    opt, sched = build_optimizer(net, cfg.train)
+    trainer = Trainer(net, opt, sched, [], loss=cfg.train.loss, device="cpu", amp=False, grad_clip=1.0,
+                      source="/data/store.zarr")
+    points = torch.randn(2, 4, 32, 6)
+    trainer.run_step(_batch(points))  # finite data: a step
+    points[1, 2, 7, 0] = float("nan")
+    with pytest.raises(HaposeError) as exc:
+        trainer.run_step(_batch(points))
+    assert str(exc.value) == (
+        "training step 1: the loss is nan because the points are not finite (NaN or inf) in the window of "
+        "sequence 00 from scan 5 of /data/store.zarr; check the store with 'hapose inspect --verify "
+        "/data/store.zarr' and rebuild those sequences with 'hapose preprocess --overwrite --sequences ...'"
+    )
+    # Finite data and weights gone to NaN: the run diverged.
+    with torch.no_grad():
+        next(net.parameters()).fill_(float("nan"))
+    with pytest.raises(HaposeError) as exc:
+        trainer.run_step(_batch(torch.randn(2, 4, 32, 6)))
+    assert str(exc.value) == "training diverged at step 1 (loss nan); lower train.lr or raise warmup_steps"

@@ -37,3 +37,16 @@ def build_optimizer(model, cfg: TrainConfig):
         [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr
     )
     return opt, torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, cfg))
+
+
+def restart_schedule(optimizer, scheduler) -> None:
+    """Set the learning rate of ``scheduler``'s current step from its own function.
+
+    A scheduler restored from a checkpoint keeps its step, but the optimiser's rate is the one the
+    checkpoint's schedule gave; after this, a run resumed with another ``train.steps`` follows the
+    schedule of its new length from that step on (for the same length the rate is unchanged).
+    """
+    step = scheduler.last_epoch
+    for group, base, fn in zip(optimizer.param_groups, scheduler.base_lrs, scheduler.lr_lambdas):
+        group["lr"] = base * fn(step)
+    scheduler._last_lr = [group["lr"] for group in optimizer.param_groups]

@@ -4,7 +4,9 @@ AdamW, cosine schedule with linear warm-up, gradient clipping, mixed precision o
 determinism. ``RUN_DIR`` holds ``config.yaml`` (the resolved config), ``metrics.jsonl`` (one JSON
 line per log or validation event) and ``checkpoints/`` (``step_XXXXXXX.pt`` every N steps and
 ``last.pt``). ``resume=True`` continues from ``last.pt`` exactly: the data of step s depend only on
-(seed, s), and the optimizer, scheduler and RNG states are restored.
+(seed, s), and the optimizer, scheduler and RNG states are restored. A resumed run may have
+another length (``train.steps``: the learning rate follows the schedule of the new length from the
+checkpoint's step on) or device (``train.device``); any other change is refused.
 """
 
 from __future__ import annotations
@@ -70,19 +72,37 @@ def _sequences(store, location, tcfg) -> list[str]:
     return train
 
 
+#: What a resumed run may change of its config (docs/training.md): the schedule's length and the
+#: device. Everything else is refused.
+RESUMABLE_CHANGES = ("steps", "device")
+
+
 def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location) -> None:
     """Refuse a checkpoint of another config (options added since it was written take their
-    defaults) or of another store."""
+    defaults; ``train.steps`` and ``train.device`` may change), a length that ends before the
+    checkpoint's step, or another store."""
     saved = ckpt["config"]
     try:
         saved = RunConfig.model_validate(saved).model_dump(mode="json")
     except ValidationError:
         pass
-    if saved != resolved:
-        diff = first_difference(saved, resolved, "the checkpoint")
+
+    def fixed(cfg: dict) -> dict:
+        train = cfg.get("train")
+        if not isinstance(train, dict):
+            return cfg
+        return {**cfg, "train": {k: v for k, v in train.items() if k not in RESUMABLE_CHANGES}}
+
+    if fixed(saved) != fixed(resolved):
+        diff = first_difference(fixed(saved), fixed(resolved), "the checkpoint")
         raise HaposeError(
             f"{path} was trained with another config ({diff}); resume with the run's own config.yaml "
             "or start a new RUN_DIR"
+        )
+    step, steps = int(ckpt["step"]), resolved["train"]["steps"]
+    if steps < step:
+        raise HaposeError(
+            f"{path} is at step {step}, past train.steps {steps}; resume with --steps {step} or more"
         )
     if ckpt["store_fingerprint"] != store.fingerprint:
         raise HaposeError(
@@ -117,7 +137,7 @@ def run_train(
         ProgressHook,
         ValidationHook,
     )
-    from hapose.pipelines.train.optim import build_optimizer
+    from hapose.pipelines.train.optim import build_optimizer, restart_schedule
     from hapose.pipelines.train.trainer import Trainer
     from hapose.pipelines.train.validation import blind_guesses, mean_motion, validation_windows
     from hapose.store import PoseStore
@@ -185,12 +205,16 @@ def run_train(
             validation = ValidationHook(val_ds, guesses, ema.module if ema else model, log, every=tcfg.val_every,
                                         last_step=tcfg.steps, batch_size=tcfg.batch_size, device=device)
             hooks.append(validation)
-        record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint}
+        # The training store's preprocessing and channels: predict refuses a store of another.
+        record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint,
+                  "preprocess_config": store.attrs["preprocess_config"], "channels": store.channels}
         hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps))
         trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp,
-                          grad_clip=tcfg.grad_clip, hooks=hooks)
+                          grad_clip=tcfg.grad_clip, hooks=hooks, source=str(store_location))
         if start_state is not None:
             trainer.load_state_dict(start_state)
+            # a resumed run of another length: the schedule of the new length, from this step on
+            restart_schedule(opt, sched)
         t_start = time.perf_counter()
         trainer.train()
     seconds = time.perf_counter() - t_start

@@ -56,6 +56,24 @@ class Hook:
         """Once at the end, also when a step or a hook raised."""
 
 
+def _nonfinite_inputs(batch: dict, inputs: dict, gt) -> str:
+    """What of a batch is not finite, as ``"the points are not finite (NaN or inf) in the window of
+    sequence 07 from scan 12"`` (up to 3 windows named), or ``""`` when all of it is finite."""
+    import torch
+
+    for what, tensors in (("the points", list(inputs.values())), ("the GT poses", [gt])):
+        bad = torch.zeros(gt.shape[0], dtype=torch.bool, device=gt.device)
+        for t in tensors:
+            bad |= ~torch.isfinite(t).flatten(1).all(1)
+        rows = bad.nonzero().flatten().tolist()
+        if rows:
+            names = [f"sequence {batch['sequence'][b]} from scan {batch['start'][b]}" for b in rows[:3]]
+            more = f" and {len(rows) - 3} more" if len(rows) > 3 else ""
+            windows = "window" if len(rows) == 1 else "windows"
+            return f"{what} are not finite (NaN or inf) in the {windows} of {', '.join(names)}{more}"
+    return ""
+
+
 class Trainer:
     """Steps of the pose network over batches of windows.
 
@@ -68,14 +86,15 @@ class Trainer:
         amp: mixed precision (CUDA only; bfloat16 where supported, else float16 with a scaler).
         grad_clip: the gradients' norm is clipped to this.
         hooks: called in this order after every step.
+        source: the store the batches are read from, as errors name it.
     """
 
     def __init__(self, model, optimizer, scheduler, loader, *, loss: LossConfig, device: str, amp: bool,
-                 grad_clip: float, hooks: list[Hook] = ()):
+                 grad_clip: float, hooks: list[Hook] = (), source: str = "the store"):
         import torch
 
         self.model, self.optimizer, self.scheduler, self.loader = model, optimizer, scheduler, loader
-        self.loss_cfg, self.device, self.grad_clip = loss, device, grad_clip
+        self.loss_cfg, self.device, self.grad_clip, self.source = loss, device, grad_clip, source
         self.step = 0
         self.last: StepResult | None = None
         self.hooks = list(hooks)
@@ -103,7 +122,8 @@ class Trainer:
         """One optimisation step on a batch.
 
         Raises:
-            HaposeError: the loss is not finite (the run diverged).
+            HaposeError: the loss is not finite: because the batch's points or GT poses are (a
+                damaged store, named with the windows that hold them), else the run diverged.
         """
         import torch
 
@@ -123,6 +143,13 @@ class Trainer:
         self.scheduler.step()
         value = float(loss.detach())
         if not math.isfinite(value):
+            bad = _nonfinite_inputs(batch, inputs, gt)
+            if bad:
+                raise HaposeError(
+                    f"training step {self.step + 1}: the loss is {value} because {bad} of {self.source}; "
+                    f"check the store with 'hapose inspect --verify {self.source}' and rebuild those sequences "
+                    "with 'hapose preprocess --overwrite --sequences ...'"
+                )
             raise HaposeError(
                 f"training diverged at step {self.step + 1} (loss {value}); lower train.lr or raise warmup_steps"
             )
@@ -144,8 +171,11 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
-        self.scaler.load_state_dict(state["scaler"])
-        torch.set_rng_state(state["rng"]["torch"])
+        # A run of another device resumes too: a scaler that was off (CPU, bfloat16) saved nothing,
+        # and the RNG state read onto a GPU goes back to the CPU generator it came from.
+        if state["scaler"] or not self.scaler.is_enabled():
+            self.scaler.load_state_dict(state["scaler"])
+        torch.set_rng_state(state["rng"]["torch"].cpu())
         self.step = int(state["step"])
         for hook in self.hooks:
             hook.load_state_dict(state)
