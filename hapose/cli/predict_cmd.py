@@ -24,6 +24,11 @@ def predict(
     batch_size: int = typer.Option(16, "--batch-size", "-b", min=1, help="Windows per forward pass."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
     stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
+    allow_config_mismatch: bool = typer.Option(
+        False,
+        "--allow-config-mismatch",
+        help="Predict on a store preprocessed otherwise than the checkpoint's training store (a warning).",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
@@ -33,7 +38,15 @@ def predict(
     setup_logging()
     config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch)
     names = parse_sequences(sequences) if sequences is not None else None
-    report = run_predict(store, checkpoint, out_dir, sequences=names, config=config, progress=not quiet)
+    report = run_predict(
+        store,
+        checkpoint,
+        out_dir,
+        sequences=names,
+        config=config,
+        progress=not quiet,
+        allow_config_mismatch=allow_config_mismatch,
+    )
     for name, info in report.sequences.items():
         typer.echo(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "

@@ -2,8 +2,10 @@
 
 A checkpoint is a ``torch.save`` dict: ``format`` (``"hapose-checkpoint"``), ``format_version``,
 ``hapose_version``, ``config`` (the run's resolved ``model`` and ``train`` sections),
-``store_fingerprint``, ``step``, ``model`` (the weights), ``ema`` (the weights' moving average,
-or None) and the trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rng``).
+``store_fingerprint``, ``preprocess_config`` and ``channels`` (the training store's, which
+``hapose predict`` compares with its store's; checkpoints written before they were recorded lack
+them), ``step``, ``model`` (the weights), ``ema`` (the weights' moving average, or None) and the
+trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rng``).
 
 Version 1 (before the model config had sections) held a flat ``model`` config; reading
 translates it (:func:`hapose.model.config.from_flat_config`), and its weights load as they are.

@@ -20,7 +20,8 @@ interpolated between their neighbours in time. Trajectories go to ``OUT_DIR/XX.t
 format with ``OUT_DIR/run.json`` (:class:`hapose.trajectories.TrajectoryRun`).
 
 Imports only :mod:`hapose.model`, :mod:`hapose.store` and :mod:`hapose.trajectories` of hapose's
-stages.
+stages (and :mod:`hapose.preprocess.config`, to compare the store's preprocessing with the
+checkpoint's training store's).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 from pydantic import Field
 
 from hapose.config import StrictModel
-from hapose.errors import ConfigError, HaposeError
+from hapose.errors import ConfigError, HaposeError, StoreError, StoreMismatchError
 
 if TYPE_CHECKING:
     from hapose.model import ModelConfig, SampledScans, ScanSampler
@@ -186,6 +187,54 @@ def predict_windows(
     return starts, window_poses
 
 
+def check_preprocess_config(ckpt: dict, ckpt_path: Path, store, *, allow_mismatch: bool = False) -> dict:
+    """Compare the preprocessing config of a checkpoint's training store with ``store``'s, in the
+    fields a model depends on (:func:`hapose.preprocess.config.model_input_differences`) and the
+    channels.
+
+    Returns:
+        What ``run.json`` records of the check: ``preprocess_check`` (``same``, ``mismatch
+        allowed`` with ``preprocess_mismatch``, or ``not made`` for a checkpoint that records
+        no preprocessing config, which is logged as a warning).
+
+    Raises:
+        StoreMismatchError: the fields differ and ``allow_mismatch`` is false.
+    """
+    from hapose.preprocess.config import model_input_differences, preset_for
+
+    if "preprocess_config" not in ckpt:
+        logger.warning(
+            "%s records no preprocessing config (an older checkpoint): %s could not be checked against the "
+            "preprocessing of its training store",
+            ckpt_path,
+            store.location,
+        )
+        return {"preprocess_check": "not made: the checkpoint records no preprocessing config"}
+    differing = model_input_differences(ckpt["preprocess_config"], store.attrs["preprocess_config"])
+    channels = list(ckpt.get("channels", [])), store.channels
+    if channels[0] != channels[1]:
+        differing["channels"] = channels
+    if not differing:
+        return {"preprocess_check": "same"}
+    fields = "; ".join(f"{k} is {a!r} in training, {b!r} here" for k, (a, b) in differing.items())
+    preset = preset_for(ckpt["preprocess_config"])
+    how = (
+        f"with 'hapose preprocess --config {preset}' (the training store's config)"
+        if preset
+        else "with the training store's config in a --config file (no preset has it; 'hapose inspect --json' prints it)"
+    )
+    what = f"{ckpt_path} was trained on a store preprocessed otherwise than {store.location} ({fields})"
+    if not allow_mismatch:
+        raise StoreMismatchError(
+            f"{what}; preprocess the drives into a new store {how}, or pass --allow-config-mismatch to predict anyway"
+        )
+    logger.warning("%s; predicting anyway (--allow-config-mismatch)", what)
+    return {
+        "preprocess_check": "mismatch allowed",
+        "preprocess_mismatch": {k: {"checkpoint": a, "store": b} for k, (a, b) in differing.items()},
+    }
+
+
 def run_predict(
     store_location: str | Path,
     checkpoint: str | Path,
@@ -195,6 +244,7 @@ def run_predict(
     config: PredictConfig | None = None,
     num_workers: int = 2,
     progress: bool = True,
+    allow_config_mismatch: bool = False,
 ) -> PredictReport:
     """Predict whole-sequence trajectories; see the module docstring.
 
@@ -206,9 +256,15 @@ def run_predict(
             :func:`hapose.datasets.parse_sequences`); default every complete sequence.
         config: windows, batches, device, stitching and seed (:class:`PredictConfig`).
         num_workers: DataLoader workers reading scans.
+        allow_config_mismatch: predict on a store preprocessed otherwise than the checkpoint's
+            training store (a warning, and ``run.json`` records it) instead of refusing.
 
     Raises:
-        HaposeError: a bad store, checkpoint, option, or a sequence of fewer than 2 valid scans.
+        HaposeError: a bad store, checkpoint, option, a store without a complete sequence, or a
+            sequence of fewer than 2 valid scans.
+        StoreMismatchError: the store's preprocessing differs from the training store's in what
+            the model depends on (:func:`check_preprocess_config`).
+        OutputError: ``out_dir`` is a file or cannot be created.
     """
     from tqdm.auto import tqdm
 
@@ -227,8 +283,17 @@ def run_predict(
     mcfg = model_config(ckpt)
     cfg = config.model_copy(update={"device": device}).resolve(mcfg)
     names = sequences or store.complete_sequences
+    if not names:
+        incomplete = ", ".join(store.sequence_names)
+        raise StoreError(
+            f"{store_location} holds no complete sequence (incomplete: {incomplete}); re-run 'hapose preprocess' "
+            "with the same arguments to finish them"
+            if incomplete
+            else f"{store_location} holds no sequence; run 'hapose preprocess' first"
+        )
     for name in names:
         store.sequence(name)  # raises naming what the store holds
+    checked = check_preprocess_config(ckpt, ckpt_path, store, allow_mismatch=allow_config_mismatch)
     model = load_model(ckpt, cfg.device)
     sampler = ScanSampler(mcfg)
 
@@ -277,6 +342,7 @@ def run_predict(
             "store": str(store_location),
             "store_fingerprint": store.fingerprint,
             "trained_on_store": ckpt["store_fingerprint"],
+            **checked,
         },
         seconds=seconds,
     )

@@ -97,3 +97,66 @@ def load_preprocess_config(name_or_path: str = "paper") -> PreprocessConfig:
     from hapose.config import load_section
 
     return load_section(PreprocessConfig, name_or_path, section="preprocess")
+
+
+
+#: Steps whose parameters count only while the step is on: (its switch, its section).
+_SWITCHED = (("correction.kitti_vertical_angle", "correction."), ("ground.enabled", "ground."))
+
+
+def _model_input_fields(config: dict) -> dict[str, object]:
+    from pydantic import ValidationError
+
+    try:
+        config = PreprocessConfig.model_validate(config).model_dump(mode="json")
+    except ValidationError:
+        pass  # a newer hapose's config: compared as it is
+
+    def flat(d: dict, prefix: str = "") -> dict:
+        out = {}
+        for key, value in d.items():
+            out.update(flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+        return out
+
+    return {k: v for k, v in flat(config).items() if not k.startswith("store.") and k != "padding.seed"}
+
+
+def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
+    """The fields a trained model depends on in which two preprocessing configs differ.
+
+    Those are every parameter that changes the points stored for a scan: crop, KITTI correction,
+    voxel, ground removal, normals and P_max (``padding.max_points``). Not compared: the store's
+    layout (``store.*``: chunking and codec change no value), the seed of the subsample above
+    P_max (another draw of the same points), and the parameters of a step that is off on either
+    side (then only its switch, ``correction.kitti_vertical_angle`` or ``ground.enabled``, counts).
+
+    Args:
+        old, new: configs as a store or a checkpoint records them (``model_dump(mode="json")``);
+            one written before a field existed gets that field's default.
+
+    Returns:
+        ``{dotted name: (old value, new value)}``, sorted by name; ``"<unset>"`` for a field one
+        side does not have.
+    """
+    a, b = _model_input_fields(old), _model_input_fields(new)
+    for switch, section in _SWITCHED:
+        if not (a.get(switch, True) and b.get(switch, True)):
+            a = {k: v for k, v in a.items() if not k.startswith(section) or k == switch}
+            b = {k: v for k, v in b.items() if not k.startswith(section) or k == switch}
+    return {
+        k: (a.get(k, "<unset>"), b.get(k, "<unset>"))
+        for k in sorted(set(a) | set(b))
+        if a.get(k, "<unset>") != b.get(k, "<unset>")
+    }
+
+
+def preset_for(config: dict) -> str | None:
+    """The first preprocessing preset (by name) that preprocesses as ``config`` does
+    (:func:`model_input_differences` finds nothing), or None."""
+    from hapose.config import PRESET_DIR, load_yaml_mapping
+
+    for path in sorted(PRESET_DIR.glob("*.yaml")):
+        data = load_yaml_mapping(path)
+        if isinstance(data.get("preprocess"), dict) and not model_input_differences(config, data["preprocess"]):
+            return path.stem
+    return None

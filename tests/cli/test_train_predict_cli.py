@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -114,3 +115,76 @@ def test_train_bad_input(sample_store, tiny_yaml, tmp_path):
     assert r.exit_code == 2
     assert r.stderr == "error: --device 'tpu': expected cpu or cuda\n"
 
+
+@pytest.fixture(scope="module")
+def checkpoint(sample_store, tmp_path_factory):
+    """A 2-step tiny checkpoint trained on the sample store."""
+    from hapose.pipelines.train import load_run_config, run_train
+
+    tmp = tmp_path_factory.mktemp("cli-run")
+    (tmp / "tiny.yaml").write_text(TINY)
+    run_train(sample_store, tmp / "run", load_run_config("cpu", tmp / "tiny.yaml", {"train": {"steps": 2}}),
+              progress=False)
+    return tmp / "run" / "checkpoints" / "last.pt"
+
+
+def test_predict_bad_input(sample_store, checkpoint, tmp_path):
+    out = tmp_path / "pred"
+    for option, line in (
+        (["-W", 0], "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"),
+        (["-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
+        (["-W", 3, "-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 2 for windows of 3"),
+    ):
+        r = invoke("predict", sample_store, checkpoint, out, *option, "--quiet")
+        assert (r.exit_code, r.stderr) == (2, f"error: {line}\n"), option
+    assert not out.exists()
+
+    (tmp_path / "notes.txt").write_text("mine\n")
+    r = invoke("predict", sample_store, checkpoint, tmp_path / "notes.txt", "--sequences", "07", "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {tmp_path / 'notes.txt'} is a file; expected a folder for XX.txt and run.json: choose another "
+        "OUT_DIR\n"
+    )
+    assert (tmp_path / "notes.txt").read_text() == "mine\n"
+
+    from hapose.preprocess import load_preprocess_config
+    from hapose.store import SequenceMeta, StoreWriter
+
+    writer = StoreWriter(tmp_path / "s.zarr", load_preprocess_config("fast"))
+    writer.plan_sequence(SequenceMeta("03", np.arange(3), np.arange(3) * 0.1, np.eye(4), None, "sha256:x"))
+    r = invoke("predict", tmp_path / "s.zarr", checkpoint, out, "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {tmp_path / 's.zarr'} holds no complete sequence (incomplete: 03); re-run 'hapose preprocess' with "
+        "the same arguments to finish them\n"
+    )
+    assert not out.exists()
+
+
+def test_predict_refuses_a_checkpoint_of_another_preprocessing(sample_store, checkpoint, tmp_path):
+    import torch
+
+    ckpt = torch.load(checkpoint, weights_only=False)
+    ckpt["preprocess_config"]["voxel"]["size"] = 0.2
+    torch.save(ckpt, tmp_path / "other.pt")
+    out = tmp_path / "pred"
+    r = invoke("predict", sample_store, tmp_path / "other.pt", out, "--sequences", "07", "--quiet")
+    what = (
+        f"{tmp_path / 'other.pt'} was trained on a store preprocessed otherwise than {sample_store} (voxel.size is "
+        "0.2 in training, 0.4 here)"
+    )
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {what}; preprocess the drives into a new store with the training store's config in a --config "
+        "file (no preset has it; 'hapose inspect --json' prints it), or pass --allow-config-mismatch to predict "
+        "anyway\n"
+    )
+    assert not out.exists()
+    r = invoke("predict", sample_store, tmp_path / "other.pt", out, "--sequences", "07", "--allow-config-mismatch",
+               "--quiet")
+    assert r.exit_code == 0, r.output
+    assert r.stderr == f"WARNING hapose.pipelines.predict: {what}; predicting anyway (--allow-config-mismatch)\n"
+    run = json.loads((out / "run.json").read_text())
+    assert run["preprocess_check"] == "mismatch allowed"
+    assert run["preprocess_mismatch"] == {"voxel.size": {"checkpoint": 0.2, "store": 0.4}}

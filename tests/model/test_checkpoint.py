@@ -46,12 +46,15 @@ def test_legacy_checkpoints_load_with_their_options_in_sections():
 @pytest.mark.kitti
 @pytest.mark.parametrize("name", ["cpu_like", "variants"])
 @pytest.mark.parametrize("stitch", ["chain", "graph"])
-def test_legacy_checkpoints_predict_the_poses_they_predicted(sample_store, tmp_path, name, stitch):
+def test_legacy_checkpoints_predict_the_poses_they_predicted(sample_store, tmp_path, name, stitch, caplog):
+    import json
+
     from hapose.pipelines.predict import PredictConfig, run_predict
     from hapose.trajectories import read_kitti_poses
 
     expected = np.load(LEGACY / "expected_poses.npz")[f"{name}_{stitch}"]
     out = tmp_path / "pred"
+    caplog.set_level("WARNING")
     run_predict(
         sample_store,
         LEGACY / f"{name}.pt",
@@ -64,6 +67,13 @@ def test_legacy_checkpoints_predict_the_poses_they_predicted(sample_store, tmp_p
     got = read_kitti_poses(out / "07.txt")
     assert np.abs(expected[1:, :3, 3]).max() > 0.05  # the networks predict motion, not the identity
     np.testing.assert_allclose(got, expected, atol=1e-6, rtol=0)
+    # They record no preprocessing config: accepted, with a warning that it could not be checked.
+    assert caplog.messages == [
+        f"{LEGACY / (name + '.pt')} records no preprocessing config (an older checkpoint): {sample_store} could not "
+        "be checked against the preprocessing of its training store"
+    ]
+    run = json.loads((out / "run.json").read_text())
+    assert run["preprocess_check"] == "not made: the checkpoint records no preprocessing config"
 
 
 def test_flat_config_translation_covers_every_flat_key():

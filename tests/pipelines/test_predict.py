@@ -117,3 +117,90 @@ def test_prediction_samples_within_the_models_range(sample_store):
     assert near.shape == whole.shape == (3, 64, 6)
     r_whole, r_near = np.linalg.norm(whole[..., :3], axis=-1), np.linalg.norm(near[..., :3], axis=-1)
     assert r_near.max() < 15.0 < r_whole.max()
+
+
+def _trained_on(ckpt_path, tmp_path, name, **sections):
+    """A copy of a checkpoint that says its training store was preprocessed with ``sections``
+    changed (``{"voxel": {"size": 0.5}}``)."""
+    import torch
+
+    ckpt = torch.load(ckpt_path, weights_only=False)
+    cfg = ckpt["preprocess_config"]
+    ckpt["preprocess_config"] = {**cfg, **{k: {**cfg[k], **v} for k, v in sections.items()}}
+    torch.save(ckpt, tmp_path / name)
+    return tmp_path / name
+
+
+@pytest.mark.kitti
+def test_predict_refuses_a_store_preprocessed_otherwise_unless_allowed(sample_store, tiny_checkpoint, tmp_path,
+                                                                      caplog):
+    import torch
+
+    from hapose.errors import StoreMismatchError
+    from hapose.preprocess import load_preprocess_config
+
+    opts = dict(sequences=["07"], num_workers=0, progress=False)
+    run = json.loads((run_predict(sample_store, tiny_checkpoint, tmp_path / "same", **opts).out_dir / "run.json")
+                     .read_text())
+    assert run["preprocess_check"] == "same" and "preprocess_mismatch" not in run
+    # Store layout, the subsample's seed and a disabled step's parameters are not what a model depends on.
+    ck = _trained_on(tiny_checkpoint, tmp_path, "layout.pt", store={"scans_per_shard": 16, "codec": "blosc-lz4"},
+                     padding={"seed": 3})
+    run_predict(sample_store, ck, tmp_path / "layout", **opts)
+
+    ck = _trained_on(tiny_checkpoint, tmp_path, "voxel.pt", voxel={"size": 0.5}, padding={"max_points": 4096})
+    with pytest.raises(StoreMismatchError) as exc:
+        run_predict(sample_store, ck, tmp_path / "p", **opts)
+    assert str(exc.value) == (
+        f"{ck} was trained on a store preprocessed otherwise than {sample_store} (padding.max_points is 4096 in "
+        "training, 8192 here; voxel.size is 0.5 in training, 0.4 here); preprocess the drives into a new store "
+        "with the training store's config in a --config file (no preset has it; 'hapose inspect --json' prints it), "
+        "or pass --allow-config-mismatch to predict anyway"
+    )
+    assert not (tmp_path / "p").exists()  # refused before anything is written
+    # A checkpoint of a store of the sim preset (the fast one without the KITTI correction) names the preset.
+    sim = torch.load(tiny_checkpoint, weights_only=False)
+    sim["preprocess_config"] = load_preprocess_config("sim").model_dump(mode="json")
+    torch.save(sim, tmp_path / "sim.pt")
+    with pytest.raises(StoreMismatchError) as exc:
+        run_predict(sample_store, tmp_path / "sim.pt", tmp_path / "p", **opts)
+    assert str(exc.value) == (
+        f"{tmp_path / 'sim.pt'} was trained on a store preprocessed otherwise than {sample_store} "
+        "(correction.kitti_vertical_angle is False in training, True here); preprocess the drives into a new store "
+        "with 'hapose preprocess --config sim' (the training store's config), or pass --allow-config-mismatch to "
+        "predict anyway"
+    )
+
+    with caplog.at_level("WARNING"):
+        run_predict(sample_store, ck, tmp_path / "allowed", allow_config_mismatch=True, **opts)
+    assert (
+        f"{ck} was trained on a store preprocessed otherwise than {sample_store} (padding.max_points is 4096 in "
+        "training, 8192 here; voxel.size is 0.5 in training, 0.4 here); predicting anyway (--allow-config-mismatch)"
+    ) in caplog.messages
+    run = json.loads((tmp_path / "allowed" / "run.json").read_text())
+    assert run["preprocess_check"] == "mismatch allowed"
+    assert run["preprocess_mismatch"] == {"padding.max_points": {"checkpoint": 4096, "store": 8192},
+                                          "voxel.size": {"checkpoint": 0.5, "store": 0.4}}
+    # the same poses as the checkpoint it was copied from: only the check differs
+    assert (tmp_path / "allowed" / "07.txt").read_bytes() == (tmp_path / "same" / "07.txt").read_bytes()
+
+
+@pytest.mark.kitti
+def test_predict_needs_a_complete_sequence(tiny_checkpoint, tmp_path):
+    from hapose.errors import StoreError
+    from hapose.preprocess import load_preprocess_config
+    from hapose.store import SequenceMeta, StoreWriter
+
+    writer = StoreWriter(tmp_path / "s.zarr", load_preprocess_config("fast"))
+    with pytest.raises(StoreError) as exc:
+        run_predict(tmp_path / "s.zarr", tiny_checkpoint, tmp_path / "p", progress=False)
+    assert str(exc.value) == f"{tmp_path / 's.zarr'} holds no sequence; run 'hapose preprocess' first"
+    for name in ("00", "07"):  # an interrupted preprocess: planned, no shard written
+        writer.plan_sequence(SequenceMeta(name, np.arange(3), np.arange(3) * 0.1, np.eye(4), None, "sha256:x"))
+    with pytest.raises(StoreError) as exc:
+        run_predict(tmp_path / "s.zarr", tiny_checkpoint, tmp_path / "p", progress=False)
+    assert str(exc.value) == (
+        f"{tmp_path / 's.zarr'} holds no complete sequence (incomplete: 00, 07); re-run 'hapose preprocess' with "
+        "the same arguments to finish them"
+    )
+    assert not (tmp_path / "p").exists()
