@@ -81,6 +81,13 @@ def tiny_kitti(tmp_path: Path) -> Path:
     return write_kitti_tree(tmp_path / "kitti")
 
 
+@pytest.fixture
+def kitti_tree(tmp_path: Path):
+    """A factory of tiny KITTI trees under tmp_path: ``kitti_tree("name", num_scans=6)`` -> root
+    (the arguments of :func:`write_kitti_tree`)."""
+    return lambda name="kitti", **kwargs: write_kitti_tree(tmp_path / name, **kwargs)
+
+
 @pytest.fixture(scope="session")
 def dask_client():
     """A two-worker local dask cluster shared by the tests that run the parallel pipeline."""

@@ -9,13 +9,18 @@ Layout::
 
 Everything is validated before a scan is read, so a bad drive fails in a second with one line
 naming the file and the rule, instead of hours into a preprocessing run.
+
+KITTI pairs line i of ``times.txt`` and ``poses/XX.txt`` with scan ``i``: the scans of a sequence
+must be numbered 0 to F - 1 without a gap, one file a frame. A gap (a removed scan) is an error
+naming the first missing frame, or with ``skip_bad_scans`` a scan recorded as missing, so that no
+later scan takes another scan's time and pose. Text files may end with blank lines; a blank line
+before the last value is an error naming its line.
 """
 
 from __future__ import annotations
 
-import contextlib
+import datetime as dt
 import hashlib
-import io
 import logging
 import re
 from dataclasses import dataclass, field
@@ -71,12 +76,14 @@ class KittiSequence:
     Attributes:
         root: the KITTI root.
         name: two-digit sequence name.
-        scan_paths: one ``.bin`` path a scan, sorted by frame id.
-        frame_ids: ``(F,)`` int64, the numbers in the scan file names.
+        scan_paths: one ``.bin`` path a scan, sorted by frame id; a frame skipped as absent keeps
+            the path its scan would have (``NNNNNN.bin``).
+        frame_ids: ``(F,)`` int64, the numbers in the scan file names: ``0 .. F - 1``.
         timestamps: ``(F,)`` float64 seconds from ``times.txt``.
         T_cam0_velo: ``(4, 4)`` the ``Tr`` extrinsic (LiDAR into camera 0).
         poses_velo: ``(F, 4, 4)`` GT poses of the LiDAR relative to the first scan, or ``None``.
-        bad_scans: frame index -> reason, for scans skipped with ``skip_bad_scans``.
+        bad_scans: frame index -> why the scan cannot be used (one line naming the file), for scans
+            skipped with ``skip_bad_scans``.
     """
 
     root: Path
@@ -112,25 +119,60 @@ def load_scan(path: Path | str) -> np.ndarray:
     path = Path(path)
     problem = scan_problem(path)
     if problem:
-        raise CorruptScanError(problem)
+        raise CorruptScanError(f"{problem}; {SCAN_ADVICE}")
     return pykitti.utils.load_velo_scan(str(path))
 
 
+SCAN_ADVICE = "re-extract it from the KITTI archive or skip it with --skip-bad-scans"
+
+
 def scan_problem(path: Path) -> str | None:
-    """Why ``path`` cannot be a KITTI scan, or ``None`` when its size is plausible."""
+    """Why ``path`` cannot be a KITTI scan (naming it; :data:`SCAN_ADVICE` says what to do), or
+    ``None`` when its size is plausible."""
     try:
+        if not path.is_file():
+            return f"{path} is not a file" if path.exists() else f"{path} does not exist"
         size = path.stat().st_size
     except OSError as exc:
         return f"{path} cannot be read ({exc.strerror})"
     if size == 0:
-        return f"{path} is empty; a KITTI scan holds float32 x, y, z, reflectance per point"
+        return f"{path} is empty, 0 points (a KITTI scan holds float32 x, y, z, reflectance per point)"
     if size % POINT_BYTES:
         return (
             f"{path} has {size} bytes, not a multiple of {POINT_BYTES} "
-            "(float32 x, y, z, reflectance per point); re-extract it from the KITTI archive "
-            "or skip it with --skip-bad-scans"
+            "(float32 x, y, z, reflectance per point)"
         )
     return None
+
+
+def read_text_lines(path: Path | str, expected: str) -> list[tuple[int, str]]:
+    """The lines of a small text file as ``(line number, text)``, trailing blank lines dropped
+    (real files often end with one); blank lines before the last value are kept for the caller
+    to refuse.
+
+    Args:
+        path: the file.
+        expected: what it should hold, for the messages (``"one timestamp (s) per scan"``).
+
+    Raises:
+        DatasetNotFoundError: nothing is at ``path``.
+        InvalidDatasetError: a directory, an unreadable file or one that is not text.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DatasetNotFoundError(f"{path} does not exist; expected {expected}")
+    if path.is_dir():
+        raise InvalidDatasetError(f"{path} is a directory, not a file; expected {expected}")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise InvalidDatasetError(f"{path} is not a text file; expected {expected}") from None
+    except OSError as exc:
+        raise InvalidDatasetError(f"{path} cannot be read ({exc.strerror}); expected {expected}") from None
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    return list(enumerate(lines, start=1))
 
 
 def available_sequences(root: Path) -> list[str]:
@@ -164,6 +206,10 @@ def open_kitti(
         InvalidDatasetError: a file breaks its format rule; the message names file and rule.
     """
     root = Path(root).expanduser()
+    if root.exists() and not root.is_dir():
+        raise InvalidDatasetError(
+            f"{root} is a file; expected the KITTI odometry root folder holding sequences/XX/velodyne/*.bin"
+        )
     if not root.is_dir():
         raise DatasetNotFoundError(
             f"{root} does not exist; expected a KITTI odometry root holding sequences/XX/velodyne/*.bin"
@@ -186,54 +232,74 @@ def open_kitti(
     return [_open_sequence(root, n, skip_bad_scans) for n in names]
 
 
-def _open_sequence(root: Path, name: str, skip_bad_scans: bool) -> KittiSequence:
-    import pykitti
+def _scan_files(velo_dir: Path, name: str, skip_bad_scans: bool) -> tuple[list[Path], dict[int, str]]:
+    """The scan path of each frame ``0 .. F - 1`` and the frames absent (with ``skip_bad_scans``).
 
-    seq_dir = root / "sequences" / name
-    velo_dir = seq_dir / "velodyne"
-    scan_paths = sorted(velo_dir.glob("*.bin"))
-    if not scan_paths:
-        raise DatasetNotFoundError(f"{velo_dir} holds no .bin scans; expected NNNNNN.bin files")
-    frame_ids = []
-    for p in scan_paths:
+    Raises:
+        InvalidDatasetError: a file not named by its frame number, two files for one frame, or a
+            gap in the numbering without ``skip_bad_scans``.
+    """
+    by_frame: dict[int, Path] = {}
+    for p in sorted(velo_dir.glob("*.bin")):
         if not p.stem.isdigit():
             raise InvalidDatasetError(
                 f"{p} is not named by its frame number; KITTI scans are named NNNNNN.bin"
             )
-        frame_ids.append(int(p.stem))
+        frame = int(p.stem)
+        if frame in by_frame:
+            raise InvalidDatasetError(
+                f"{by_frame[frame]} and {p} are both scan {frame}; keep one of them "
+                "(KITTI names each scan by its frame number, NNNNNN.bin)"
+            )
+        by_frame[frame] = p
+    num_frames = max(by_frame) + 1
+    absent = [f for f in range(num_frames) if f not in by_frame]
+    if absent and not skip_bad_scans:
+        first = absent[0]
+        more = f" (and {len(absent) - 1} more)" if len(absent) > 1 else ""
+        raise InvalidDatasetError(
+            f"{velo_dir / f'{first:06d}.bin'} is missing{more}, a gap in scans 000000 to {num_frames - 1:06d}: "
+            f"KITTI pairs line i of times.txt and poses/{name}.txt with scan i, so every later scan would take "
+            "another scan's time and pose; restore the scan, or pass --skip-bad-scans to record it as missing"
+        )
+    bad: dict[int, str] = {}
+    paths = []
+    for f in range(num_frames):
+        if f in by_frame:
+            paths.append(by_frame[f])
+        else:
+            paths.append(velo_dir / f"{f:06d}.bin")
+            bad[f] = f"{paths[-1]} is missing (a gap in the scan numbering)"
+    return paths, bad
 
-    bad_scans: dict[int, str] = {}
+
+def _open_sequence(root: Path, name: str, skip_bad_scans: bool) -> KittiSequence:
+    seq_dir = root / "sequences" / name
+    velo_dir = seq_dir / "velodyne"
+    if not any(velo_dir.glob("*.bin")):
+        raise DatasetNotFoundError(f"{velo_dir} holds no .bin scans; expected NNNNNN.bin files")
+    scan_paths, bad_scans = _scan_files(velo_dir, name, skip_bad_scans)
     for i, p in enumerate(scan_paths):
+        if i in bad_scans:
+            continue
         problem = scan_problem(p)
         if problem:
             if not skip_bad_scans:
-                raise CorruptScanError(problem)
+                raise CorruptScanError(f"{problem}; {SCAN_ADVICE}")
             bad_scans[i] = problem
-            logger.warning("skipping bad scan: %s", problem)
+    for i in sorted(bad_scans):
+        logger.warning("skipping bad scan: %s", bad_scans[i])
+    frame_ids = list(range(len(scan_paths)))
 
     calib_path = seq_dir / "calib.txt"
-    _check_calib(calib_path)
+    T_cam0_velo = _read_calib(calib_path)
     times_path = seq_dir / "times.txt"
-    _check_times(times_path, len(scan_paths))
+    timestamps = _read_times(times_path, len(scan_paths), name)
     poses_path = root / "poses" / f"{name}.txt"
-    has_gt = poses_path.is_file()
-    if has_gt:
-        _check_pose_rows(poses_path, len(scan_paths))
-
-    # pykitti does the parsing proper; it prints a notice when GT is absent, which we log instead.
-    with contextlib.redirect_stdout(io.StringIO()):
-        drive = pykitti.odometry(str(root), name)
-    T_cam0_velo = np.asarray(drive.calib.T_cam0_velo, dtype=np.float64)
-    if not is_rigid(T_cam0_velo, atol=1e-3):
-        raise InvalidDatasetError(
-            f"{calib_path}: Tr is not a rigid transform (rotation not orthonormal); "
-            "use the calibration files of the KITTI odometry calib archive"
-        )
-    timestamps = np.array([t.total_seconds() for t in drive.timestamps], dtype=np.float64)
-
+    has_gt = poses_path.exists()
     poses_velo = None
     if has_gt:
-        T_cam0_0_cam0_i = np.stack([np.asarray(P, dtype=np.float64) for P in drive.poses])
+        T_cam0_0_cam0_i = _read_pose_rows(poses_path, len(scan_paths))
         poses_velo = relative_to_first(change_frame(T_cam0_0_cam0_i, T_cam0_velo))
     else:
         logger.info("no ground truth for sequence %s (%s absent)", name, poses_path)
@@ -252,13 +318,14 @@ def _open_sequence(root: Path, name: str, skip_bad_scans: bool) -> KittiSequence
     )
 
 
-def _check_calib(path: Path) -> None:
-    if not path.is_file():
+def _read_calib(path: Path) -> np.ndarray:
+    """Validate ``calib.txt`` and return its ``Tr`` as ``(4, 4)`` ``T_cam0_velo``."""
+    if not path.exists():
         raise DatasetNotFoundError(
             f"{path} does not exist; use the calibration files of the KITTI odometry calib archive"
         )
     values: dict[str, np.ndarray] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in read_text_lines(path, "the KITTI calibration P0-P3 and Tr, 12 numbers each"):
         if ":" not in line:
             raise InvalidDatasetError(
                 f"{path}:{lineno} is not a 'KEY: numbers' line; KITTI calib files hold P0-P3 and Tr, "
@@ -285,20 +352,48 @@ def _check_calib(path: Path) -> None:
             raise InvalidDatasetError(
                 f"{path}: '{key}:' has {values[key].size} numbers, expected 12 (a row-major 3x4 matrix)"
             )
+        if not np.isfinite(values[key]).all():
+            raise InvalidDatasetError(
+                f"{path}: '{key}:' has non-finite values; use the calibration files of the KITTI odometry calib archive"
+            )
+    # The numbers pykitti.utils.read_calib_file reads, without its traceback on a blank line.
+    T_cam0_velo = np.eye(4)
+    T_cam0_velo[:3] = values["Tr"].reshape(3, 4)
+    if not is_rigid(T_cam0_velo, atol=1e-3):
+        raise InvalidDatasetError(
+            f"{path}: Tr is not a rigid transform (rotation not orthonormal); "
+            "use the calibration files of the KITTI odometry calib archive"
+        )
+    return T_cam0_velo
 
 
-def _check_times(path: Path, num_scans: int) -> None:
-    if not path.is_file():
-        raise DatasetNotFoundError(f"{path} does not exist; expected one timestamp (s) per scan")
-    lines = path.read_text().splitlines()
+def _read_times(path: Path, num_scans: int, name: str) -> np.ndarray:
+    """``(F,)`` float64 seconds of ``times.txt``, validated against the F scans."""
     stamps = []
-    for lineno, line in enumerate(lines, start=1):
+    for lineno, line in read_text_lines(path, "one timestamp (s) per scan"):
+        if not line.strip():
+            raise InvalidDatasetError(
+                f"{path}:{lineno} is empty; times.txt holds one timestamp (s) per scan (blank lines only at the end)"
+            )
         try:
-            stamps.append(float(line))
+            value = float(line)
         except ValueError:
             raise InvalidDatasetError(
                 f"{path}:{lineno} is not a number; times.txt holds one timestamp (s) per scan"
             ) from None
+        if not np.isfinite(value):
+            raise InvalidDatasetError(
+                f"{path}:{lineno} is {line.strip()}, not a finite number; times.txt holds one timestamp (s) per scan"
+            )
+        # as pykitti reads it (a timedelta: whole microseconds), so stores keep the same numbers
+        stamps.append(dt.timedelta(seconds=value).total_seconds())
+    if len(stamps) > num_scans:
+        velo = path.parent / "velodyne"
+        raise InvalidDatasetError(
+            f"{path} has {len(stamps)} lines but {velo} holds {num_scans} scans (000000.bin to "
+            f"{num_scans - 1:06d}.bin); times.txt needs one line per scan: restore the scans after "
+            f"{num_scans - 1:06d}.bin, or cut times.txt (and poses/{name}.txt) to {num_scans} lines"
+        )
     if len(stamps) != num_scans:
         raise InvalidDatasetError(
             f"{path} has {len(stamps)} lines but {path.parent / 'velodyne'} holds {num_scans} scans; "
@@ -308,32 +403,44 @@ def _check_times(path: Path, num_scans: int) -> None:
     if np.any(np.diff(times) <= 0):
         first = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 2
         raise InvalidDatasetError(f"{path}:{first} does not increase; timestamps must increase strictly")
+    return times
 
 
-def _check_pose_rows(path: Path, num_scans: int) -> None:
-    lines = path.read_text().splitlines()
+def _read_pose_rows(path: Path, num_scans: int) -> np.ndarray:
+    """``(F, 4, 4)`` float64 ``T_cam0_0_cam0_i`` of ``poses/XX.txt``, validated against the F scans."""
     rows = []
-    for lineno, line in enumerate(lines, start=1):
+    for lineno, line in read_text_lines(path, "the sequence's KITTI ground truth, 12 numbers per line"):
         parts = line.split()
         if len(parts) != 12:
             raise InvalidDatasetError(
                 f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row"
             )
         try:
-            rows.append([float(x) for x in parts])
+            row = [float(x) for x in parts]
         except ValueError:
             raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
+        if not np.isfinite(row).all():
+            raise InvalidDatasetError(
+                f"{path}:{lineno} has non-finite values ({non_finite(parts)}); KITTI pose rows hold 12 finite numbers"
+            )
+        rows.append(row)
     if len(rows) != num_scans:
         raise InvalidDatasetError(
             f"{path} has {len(rows)} poses but the sequence holds {num_scans} scans; "
             "a KITTI pose file needs one line per scan"
         )
-    rows_arr = np.asarray(rows, dtype=np.float64)
-    bad = np.flatnonzero(~is_rigid(from_kitti_rows(rows_arr), atol=1e-3))
+    T = from_kitti_rows(np.asarray(rows, dtype=np.float64))
+    bad = np.flatnonzero(~is_rigid(T, atol=1e-3))
     if bad.size:
         raise InvalidDatasetError(
             f"{path}:{int(bad[0]) + 1} is not a rigid transform (rotation not orthonormal)"
         )
+    return T
+
+
+def non_finite(parts: list[str]) -> str:
+    """The distinct non-finite entries among number strings, for messages (``"nan, inf"``)."""
+    return ", ".join(dict.fromkeys(p for p in parts if not np.isfinite(float(p))))
 
 
 def _fingerprint(
@@ -346,5 +453,6 @@ def _fingerprint(
         h.update(p.read_bytes() if p is not None else b"<no gt>")
         h.update(b"\n")
     for p in scan_paths:
-        h.update(f"{p.name}:{p.stat().st_size}\n".encode())
+        size = p.stat().st_size if p.is_file() else "absent"
+        h.update(f"{p.name}:{size}\n".encode())
     return "sha256:" + h.hexdigest()

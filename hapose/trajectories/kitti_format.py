@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.errors import DatasetNotFoundError, InvalidDatasetError
+from hapose.datasets.kitti import non_finite, read_text_lines
+from hapose.errors import InvalidDatasetError
 from hapose.geometry import from_kitti_rows, is_rigid, to_kitti_rows
 
 
@@ -25,14 +26,13 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
 
     Raises:
         DatasetNotFoundError: no such file.
-        InvalidDatasetError: a line without 12 numbers, a non-number, a non-rigid matrix or an
-            empty file; the message names the file and line.
+        InvalidDatasetError: a directory, a line without 12 numbers (a blank line before the last
+            pose), a non-number, a non-finite value, a non-rigid matrix or an empty file; the
+            message names the file and line. Blank lines at the end are allowed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DatasetNotFoundError(f"{path} does not exist; expected a KITTI pose file (12 numbers per line)")
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, line in read_text_lines(path, "a KITTI pose file (12 numbers per line)"):
         parts = line.split()
         if not parts:
             raise InvalidDatasetError(f"{path}:{lineno} is empty; KITTI pose files must have 12 entries per row")
@@ -41,9 +41,14 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
                 f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row"
             )
         try:
-            rows.append([float(x) for x in parts])
+            row = [float(x) for x in parts]
         except ValueError:
             raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
+        if not np.isfinite(row).all():
+            raise InvalidDatasetError(
+                f"{path}:{lineno} has non-finite values ({non_finite(parts)}); KITTI pose rows hold 12 finite numbers"
+            )
+        rows.append(row)
     if not rows:
         raise InvalidDatasetError(f"{path} holds no pose; KITTI pose files have one line per scan")
     T = from_kitti_rows(np.asarray(rows))

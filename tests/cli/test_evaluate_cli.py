@@ -130,3 +130,13 @@ def test_bad_sequence_selection(dirs):
     assert r.exit_code == 2
     assert r.stderr.startswith("error: sequence selection 'x': 'x' is not a sequence number or range")
     assert r.stderr.count("\n") == 1
+
+
+def test_trailing_blank_lines_in_estimate_and_gt(dirs):
+    gt, est = dirs
+    plain = invoke("evaluate", gt, est)
+    for p in (gt / "00.txt", est / "00.txt"):
+        p.write_text(p.read_text() + "\n\n")
+    r = invoke("evaluate", gt, est)
+    assert r.exit_code == 0, r.output
+    assert r.stdout == plain.stdout

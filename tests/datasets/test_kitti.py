@@ -113,7 +113,10 @@ def test_corrupt_scan_real(kitti_bad):
     with pytest.raises(CorruptScanError):
         load_scan(path)
     seq = open_kitti(root, skip_bad_scans=True)[0]
-    assert seq.bad_scans == {0: message}
+    # the reason kept for the store: what is wrong, without the advice to skip it
+    assert seq.bad_scans == {
+        0: f"{path} has 1319228 bytes, not a multiple of 16 (float32 x, y, z, reflectance per point)"
+    }
     assert len(seq) == 2 and seq.load_scan(1).shape == (1993680 // 16, 4)
 
 
@@ -185,3 +188,137 @@ def test_gt_converted_to_lidar_frame(tiny_kitti):
     # The camera moves 0.8 m along its z (forward) per frame; in the LiDAR frame that is ~x.
     seq = open_kitti(tiny_kitti)[0]
     np.testing.assert_allclose(seq.poses_velo[2][:3, 3], [1.6, 0.0, 0.0], atol=0.02)
+
+
+def test_root_that_is_a_file(tmp_path):
+    root = tmp_path / "kitti.tar"
+    root.write_bytes(b"x")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(root)
+    assert str(exc.value) == (
+        f"{root} is a file; expected the KITTI odometry root folder holding sequences/XX/velodyne/*.bin"
+    )
+
+
+def _velo(root):
+    return root / "sequences" / "00" / "velodyne"
+
+
+def test_gap_in_scan_numbering_names_the_first_missing_frame(kitti_tree):
+    root = kitti_tree("kitti", num_scans=6)
+    (_velo(root) / "000002.bin").unlink()
+    (_velo(root) / "000004.bin").unlink()
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(root)
+    assert str(exc.value) == (
+        f"{_velo(root) / '000002.bin'} is missing (and 1 more), a gap in scans 000000 to 000005: KITTI pairs "
+        "line i of times.txt and poses/00.txt with scan i, so every later scan would take another scan's time and "
+        "pose; restore the scan, or pass --skip-bad-scans to record it as missing"
+    )
+    # Skipped, the removed scans are missing frames and every other scan keeps its own time and pose.
+    full = kitti_tree("full", num_scans=6)
+    whole = open_kitti(full)[0]
+    seq = open_kitti(root, skip_bad_scans=True)[0]
+    assert len(seq) == 6 and seq.frame_ids.tolist() == [0, 1, 2, 3, 4, 5]
+    assert seq.bad_scans == {
+        2: f"{_velo(root) / '000002.bin'} is missing (a gap in the scan numbering)",
+        4: f"{_velo(root) / '000004.bin'} is missing (a gap in the scan numbering)",
+    }
+    np.testing.assert_array_equal(seq.timestamps, whole.timestamps)
+    np.testing.assert_array_equal(seq.poses_velo, whole.poses_velo)
+    assert seq.scan_paths[5].name == "000005.bin" and seq.load_scan(5).shape == (500, 4)
+
+
+def test_gap_at_the_start(tiny_kitti):
+    root = tiny_kitti
+    (_velo(root) / "000000.bin").unlink()
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(root)
+    assert str(exc.value).startswith(f"{_velo(root) / '000000.bin'} is missing, a gap in scans 000000 to 000002: ")
+
+
+def test_removed_last_scan_is_named(tiny_kitti):
+    (_velo(tiny_kitti) / "000002.bin").unlink()
+    times = tiny_kitti / "sequences" / "00" / "times.txt"
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (
+        f"{times} has 3 lines but {_velo(tiny_kitti)} holds 2 scans (000000.bin to 000001.bin); times.txt needs "
+        "one line per scan: restore the scans after 000001.bin, or cut times.txt (and poses/00.txt) to 2 lines"
+    )
+
+
+def test_two_files_for_one_frame(tiny_kitti):
+    velo = _velo(tiny_kitti)
+    (velo / "0000001.bin").write_bytes((velo / "000001.bin").read_bytes())
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (
+        f"{velo / '0000001.bin'} and {velo / '000001.bin'} are both scan 1; keep one of them "
+        "(KITTI names each scan by its frame number, NNNNNN.bin)"
+    )
+
+
+@pytest.mark.parametrize("value, line", [("nan", 2), ("inf", 3), ("-inf", 3)])
+def test_non_finite_timestamp(tiny_kitti, value, line):
+    times = tiny_kitti / "sequences" / "00" / "times.txt"
+    rows = times.read_text().splitlines()
+    rows[line - 1] = value
+    times.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (
+        f"{times}:{line} is {value}, not a finite number; times.txt holds one timestamp (s) per scan"
+    )
+
+
+def test_poses_file_that_is_a_directory(tiny_kitti):
+    poses = tiny_kitti / "poses" / "00.txt"
+    poses.unlink()
+    poses.mkdir()
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (
+        f"{poses} is a directory, not a file; expected the sequence's KITTI ground truth, 12 numbers per line"
+    )
+
+
+def test_nan_in_a_pose_translation_is_named_as_such(tiny_kitti):
+    poses = tiny_kitti / "poses" / "00.txt"
+    rows = poses.read_text().splitlines()
+    parts = rows[1].split()
+    parts[3] = "nan"
+    rows[1] = " ".join(parts)
+    poses.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == f"{poses}:2 has non-finite values (nan); KITTI pose rows hold 12 finite numbers"
+
+
+def test_trailing_blank_lines_are_accepted(tiny_kitti):
+    before = open_kitti(tiny_kitti)[0]
+    seq_dir = tiny_kitti / "sequences" / "00"
+    for path in (seq_dir / "times.txt", seq_dir / "calib.txt", tiny_kitti / "poses" / "00.txt"):
+        path.write_text(path.read_text() + "\n  \n\n")
+    after = open_kitti(tiny_kitti)[0]
+    np.testing.assert_array_equal(after.timestamps, before.timestamps)
+    np.testing.assert_array_equal(after.poses_velo, before.poses_velo)
+    np.testing.assert_array_equal(after.T_cam0_velo, before.T_cam0_velo)
+
+
+def test_blank_lines_in_the_middle_are_refused(tiny_kitti):
+    times = tiny_kitti / "sequences" / "00" / "times.txt"
+    rows = times.read_text().splitlines()
+    times.write_text("\n".join([rows[0], "", *rows[1:]]) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (
+        f"{times}:2 is empty; times.txt holds one timestamp (s) per scan (blank lines only at the end)"
+    )
+    times.write_text("\n".join(rows) + "\n")
+    poses = tiny_kitti / "poses" / "00.txt"
+    rows = poses.read_text().splitlines()
+    poses.write_text("\n".join([*rows[:2], "", rows[2]]) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == f"{poses}:3 has 0 numbers; KITTI pose files must have 12 entries per row"

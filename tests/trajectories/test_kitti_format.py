@@ -47,3 +47,29 @@ def test_errors_name_file_and_line(tmp_path):
     with pytest.raises(InvalidDatasetError) as exc:
         read_kitti_poses(p)
     assert str(exc.value) == f"{p} holds no pose; KITTI pose files have one line per scan"
+
+
+def test_trailing_blank_lines_are_accepted_and_blank_lines_inside_refused(tmp_path):
+    T = np.stack([np.eye(4), np.eye(4)])
+    T[1, 0, 3] = 0.86
+    p = write_kitti_poses(tmp_path / "00.txt", T)
+    p.write_text(p.read_text() + "\n \n")
+    np.testing.assert_array_equal(read_kitti_poses(p), read_kitti_poses(write_kitti_poses(tmp_path / "b.txt", T)))
+    rows = p.read_text().splitlines()
+    p.write_text("\n".join([rows[0], "", rows[1]]) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        read_kitti_poses(p)
+    assert str(exc.value) == f"{p}:2 is empty; KITTI pose files must have 12 entries per row"
+
+
+def test_non_finite_values_and_a_directory_are_named(tmp_path):
+    p = tmp_path / "00.txt"
+    p.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 nan 0 1 0 inf 0 0 1 nan\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        read_kitti_poses(p)
+    assert str(exc.value) == f"{p}:2 has non-finite values (nan, inf); KITTI pose rows hold 12 finite numbers"
+    d = tmp_path / "01.txt"
+    d.mkdir()
+    with pytest.raises(InvalidDatasetError) as exc:
+        read_kitti_poses(d)
+    assert str(exc.value) == f"{d} is a directory, not a file; expected a KITTI pose file (12 numbers per line)"
