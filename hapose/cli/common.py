@@ -11,12 +11,19 @@ import typer
 
 from hapose.errors import HaposeError
 
+INTERRUPTED = "interrupted: re-run the same command to resume"
 
-def handle_errors(fn):
-    """Turn a :class:`HaposeError` into one red line on stderr and exit code 2.
 
-    Anything else is a bug and keeps its traceback.
+def handle_errors(fn=None, *, interrupted: str = INTERRUPTED):
+    """Turn a :class:`HaposeError` into one red line on stderr and exit code 2, and Ctrl-C
+    (``KeyboardInterrupt``) into the line ``interrupted`` and exit code 130 (128 + SIGINT, as a
+    shell reports it).
+
+    Anything else is a bug and keeps its traceback. Use bare (``@handle_errors``) or with the
+    line a command prints when interrupted (``@handle_errors(interrupted="...")``).
     """
+    if fn is None:
+        return functools.partial(handle_errors, interrupted=interrupted)
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -25,6 +32,12 @@ def handle_errors(fn):
         except HaposeError as exc:
             typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
             raise typer.Exit(code=2) from None
+        except KeyboardInterrupt:
+            # Interrupted while zarr's event loop thread ran a task, asyncio logs "Task was
+            # destroyed but it is pending!" as the interpreter exits; that task is moot now.
+            logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+            typer.secho(interrupted, fg=typer.colors.YELLOW, err=True)
+            raise typer.Exit(code=130) from None
 
     return wrapper
 

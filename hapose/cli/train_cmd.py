@@ -9,7 +9,7 @@ import typer
 from hapose.cli.common import handle_errors, setup_logging
 
 
-@handle_errors
+@handle_errors(interrupted="interrupted: add --resume to the same command to continue from the last checkpoint")
 def train(
     store: str = typer.Argument(..., help="Store written by 'hapose preprocess'."),
     run_dir: Path = typer.Argument(..., help="Run folder: config.yaml, metrics.jsonl, checkpoints/."),
