@@ -24,7 +24,10 @@ def preprocess(
         False, "--overwrite", help="Rebuild the named sequences; a store of another config is replaced whole."
     ),
     skip_bad_scans: bool = typer.Option(
-        False, "--skip-bad-scans", help="Record broken scans as missing instead of failing."
+        False,
+        "--skip-bad-scans",
+        help="Record broken scans, and scans left with fewer than padding.min_points points, as missing "
+        "instead of failing.",
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
@@ -104,6 +107,11 @@ def inspect(
                 f"{'yes' if s['has_gt'] else 'no':>5}{'yes' if s['complete'] else 'NO':>10}"
                 f"{human_bytes(s['bytes_stored']):>12}"
             )
+        reasons = [(s["name"], f, why) for s in info["sequences"] for f, why in s["missing_reasons"].items()]
+        if reasons:
+            typer.echo("")
+        for name, frame, why in reasons:
+            typer.echo(f"missing   {name} frame {int(frame):06d}: {why}")
     if verify:
         total = sum(s["num_scans"] for s in info["sequences"])
         with tqdm(total=total, unit="scan", desc="verify", disable=quiet) as bar:

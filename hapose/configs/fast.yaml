@@ -16,6 +16,7 @@ preprocess:
     max_nn: 20
   padding:
     max_points: 8192
+    min_points: 256
   store:
     scans_per_shard: 4
     codec: zstd

@@ -21,6 +21,8 @@ preprocess:
     max_nn: 30
   padding:
     max_points: 80000
+    # a scan left with fewer points is an error, or missing with --skip-bad-scans (docs/store.md)
+    min_points: 256
     seed: 0
   store:
     scans_per_shard: 16

@@ -17,5 +17,6 @@ preprocess:
     max_nn: 20
   padding:
     max_points: 8192
+    min_points: 256
   store:
     scans_per_shard: 4

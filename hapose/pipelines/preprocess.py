@@ -4,6 +4,10 @@ One dask task per scan (read through pykitti, run the steps) and one task per sh
 the shard's scans once they are all computed; the driver only plans, tracks progress and marks
 sequences complete. The store's bytes do not depend on the number of workers or on the order in
 which tasks finish: every random choice is seeded by the scan's frame id.
+
+A scan left with fewer than ``padding.min_points`` points is an error, or with ``skip_bad_scans``
+a missing scan whose reason the sequence's ``missing_reasons`` keeps. Ctrl-C stops the workers
+quietly (they ignore SIGINT; the driver shuts the cluster down) and leaves a resumable store.
 """
 
 from __future__ import annotations
@@ -11,14 +15,17 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapose.datasets.kitti import KittiSequence, load_scan, open_kitti
+from hapose.errors import CorruptScanError
 from hapose.preprocess.config import PreprocessConfig
-from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan
+from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
 from hapose.store.schema import shard_bounds
 from hapose.store.writer import SequenceMeta, StoreWriter, write_shard
 
@@ -53,8 +60,21 @@ class PreprocessReport:
         return self.scans_written / self.seconds if self.seconds > 0 else 0.0
 
 
-def process_scan(path: str, frame_id: int, config: PreprocessConfig) -> ScanResult:
-    """Worker task: read one scan through pykitti and preprocess it.
+UNUSABLE_ADVICE = "check the scan against the KITTI archive, or pass --skip-bad-scans to record it as missing"
+
+
+@dataclass(frozen=True)
+class UnusableScan:
+    """What a scan task returns for a scan left with too few points: the reason, one line naming
+    the file."""
+
+    reason: str
+
+
+def process_scan(path: str, frame_id: int, config: PreprocessConfig) -> ScanResult | UnusableScan:
+    """Worker task: read one scan through pykitti and preprocess it; a scan left with fewer than
+    ``padding.min_points`` points (:func:`~hapose.preprocess.scan.too_few_points`) gives an
+    :class:`UnusableScan`.
 
     Open3D parallelises with TBB, which ignores ``OMP_NUM_THREADS``; the parallelism here comes
     from the dask workers, so each task keeps Open3D to one thread instead of oversubscribing.
@@ -62,20 +82,45 @@ def process_scan(path: str, frame_id: int, config: PreprocessConfig) -> ScanResu
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)
-    return preprocess_scan(load_scan(path), frame_id, config)
+    result = preprocess_scan(load_scan(path), frame_id, config)
+    problem = too_few_points(result, config)
+    return result if problem is None else UnusableScan(f"{path} {problem}")
+
+
+@dataclass(frozen=True)
+class ShardOutcome:
+    """What a shard task reports: the summed step times of its scans, its unusable scans (0-based
+    index in the sequence -> reason) and whether it was written."""
+
+    seconds: dict[str, float]
+    unusable: dict[int, str]
+    written: bool
 
 
 def store_shard(
-    location: str, name: str, shard: int, scans_per_shard: int, num_scans: int, *results: ScanResult | None
-) -> dict[str, float]:
-    """Worker task: write one shard; returns the summed step times of its scans."""
-    write_shard(location, name, shard, scans_per_shard, num_scans, list(results))
+    location: str,
+    name: str,
+    shard: int,
+    scans_per_shard: int,
+    num_scans: int,
+    skip_bad_scans: bool,
+    *results: ScanResult | UnusableScan | None,
+) -> ShardOutcome:
+    """Worker task: write one shard, an unusable scan as a missing one; with an unusable scan and
+    not ``skip_bad_scans`` nothing is written (the driver reports it: an error raised here would
+    be logged by every worker as well)."""
+    start, _ = shard_bounds(shard, num_scans, scans_per_shard)
+    unusable = {start + j: r.reason for j, r in enumerate(results) if isinstance(r, UnusableScan)}
+    if unusable and not skip_bad_scans:
+        return ShardOutcome({}, unusable, written=False)
+    scans = [r if isinstance(r, ScanResult) else None for r in results]
+    write_shard(location, name, shard, scans_per_shard, num_scans, scans)
     totals = dict.fromkeys(STEPS, 0.0)
-    for r in results:
+    for r in scans:
         if r is not None:
             for step, sec in r.seconds.items():
                 totals[step] += sec
-    return totals
+    return ShardOutcome(totals, unusable, written=True)
 
 
 def default_workers() -> int:
@@ -86,25 +131,77 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def resolve_workers(workers: int | None) -> int:
+    """Local workers for ``workers`` asked (``None``: all cores): more than the cores would only
+    make dask warn about starved processes, so they are capped there with one warning."""
+    cores = default_workers()
+    if workers is None:
+        return cores
+    if workers > cores:
+        logger.warning(
+            "--workers %d exceeds the %d core%s this process may use; capped at %d",
+            workers, cores, "" if cores == 1 else "s", cores,
+        )
+        return cores
+    return workers
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """Block SIGINT in this thread while worker processes start, so that they and the cluster's
+    threads inherit the block: Ctrl-C then reaches only the driver, which stops the cluster,
+    instead of printing a traceback from every worker. A Ctrl-C meanwhile is delivered after."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    # The first spawned process starts multiprocessing's resource tracker, which unblocks SIGINT
+    # in the thread that started it (the cluster's event loop): start it here, beforehand.
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None):
-    """A dask.distributed client: a local cluster of ``workers`` single-threaded processes, or
-    the existing cluster at ``scheduler`` (``tcp://HOST:PORT``)."""
+    """A dask.distributed client: a local cluster of ``workers`` single-threaded processes
+    (capped at the cores, :func:`resolve_workers`), or the existing cluster at ``scheduler``
+    (``tcp://HOST:PORT``)."""
     from distributed import Client, LocalCluster
 
     if scheduler:
         with Client(scheduler) as client:
             yield client
         return
-    n = workers or default_workers()
-    with LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address="127.0.0.1:0",  # a free local port: never clashes with a running cluster
-        silence_logs=logging.ERROR,
-    ) as cluster, Client(cluster) as client:
-        yield client
+    n = resolve_workers(workers)
+    dask_log = logging.getLogger("distributed")
+    level = dask_log.level
+    try:
+        with contextlib.ExitStack() as stack:
+            with _sigint_blocked():
+                cluster = stack.enter_context(
+                    LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address="127.0.0.1:0",  # a free local port: never clashes with a running cluster
+                        silence_logs=logging.ERROR,
+                    )
+                )
+                client = stack.enter_context(Client(cluster))
+            try:
+                yield client
+            except BaseException:
+                # Stopped half-way (Ctrl-C, an error): the workers may be mid-task, and distributed
+                # warns about each one it has to kill; the caller reports what happened.
+                dask_log.setLevel(logging.ERROR)
+                raise
+    finally:
+        dask_log.setLevel(level)
 
 
 def _meta(seq: KittiSequence) -> SequenceMeta:
@@ -116,6 +213,7 @@ def _meta(seq: KittiSequence) -> SequenceMeta:
         poses_velo=seq.poses_velo,
         source_fingerprint=seq.fingerprint,
         missing=tuple(sorted(seq.bad_scans)),
+        missing_reasons=dict(seq.bad_scans),
     )
 
 
@@ -142,12 +240,15 @@ def run_preprocess(
         workers: local dask workers (default: all cores); ignored with ``scheduler`` or ``client``.
         scheduler: address of an existing dask.distributed scheduler.
         overwrite: replace a store of another config instead of refusing.
-        skip_bad_scans: record broken scans as missing instead of failing.
+        skip_bad_scans: record broken scans, and scans left with fewer than
+            ``padding.min_points`` points, as missing instead of failing.
         progress: show a progress bar.
         client: an existing ``distributed.Client`` to use (benchmarks, tests).
 
     Raises:
-        HaposeError: bad input (dataset, config/store mismatch); nothing is written then.
+        HaposeError: bad input (dataset, config/store mismatch); nothing is written then. A scan
+            found unusable while preprocessing (``CorruptScanError``) stops the run with its
+            sequence incomplete, to be resumed.
     """
     from tqdm.auto import tqdm
 
@@ -186,6 +287,7 @@ def run_preprocess(
             writer,
             todo,
             config,
+            skip_bad_scans,
             report,
             tqdm(total=total, unit="scan", desc="preprocess", disable=not progress, smoothing=0.1),
         )
@@ -193,7 +295,9 @@ def run_preprocess(
     return report
 
 
-def _run_tasks(client, writer: StoreWriter, todo, config: PreprocessConfig, report: PreprocessReport, bar) -> None:
+def _run_tasks(
+    client, writer: StoreWriter, todo, config: PreprocessConfig, skip_bad_scans: bool, report: PreprocessReport, bar
+) -> None:
     from distributed import as_completed
 
     S = config.store.scans_per_shard
@@ -213,7 +317,7 @@ def _run_tasks(client, writer: StoreWriter, todo, config: PreprocessConfig, repo
             scan_keys.add(f.key)
             scans.append(f)
             futures.append(f)
-        w = client.submit(store_shard, location, seq.name, k, S, len(seq), *scans, pure=False)
+        w = client.submit(store_shard, location, seq.name, k, S, len(seq), skip_bad_scans, *scans, pure=False)
         shard_of[w.key] = (seq.name, scans)
         left[seq.name] += 1
         futures.append(w)
@@ -228,8 +332,12 @@ def _run_tasks(client, writer: StoreWriter, todo, config: PreprocessConfig, repo
                 bar.update(1)
                 continue
             name, scans = shard_of.pop(fut.key)
-            for step, sec in fut.result().items():
+            outcome = fut.result()
+            if not outcome.written:
+                raise CorruptScanError(f"{outcome.unusable[min(outcome.unusable)]}; {UNUSABLE_ADVICE}")
+            for step, sec in outcome.seconds.items():
                 totals[step] += sec
+            writer.record_missing(name, outcome.unusable)
             n = len(scans)
             report.scans_written += n
             report.sequences[name]["scans_written"] += n

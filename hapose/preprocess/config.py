@@ -62,14 +62,30 @@ class NormalsConfig(StrictModel):
 
 
 class PaddingConfig(StrictModel):
-    """Deterministic padding to ``max_points`` (P_max).
+    """Deterministic padding to ``max_points`` (P_max), and the fewest points a usable scan keeps.
 
     Above P_max a random subsample seeded by (``seed``, frame id) is kept; below it, zero rows
     follow the valid points and the store records the valid count.
+
+    A scan left with fewer than ``min_points`` points after every step (all NaN, all inside the
+    crop, all ground) holds no geometry to register: it is an error, or with ``--skip-bad-scans``
+    a missing scan (``scan_ok`` false, its reason in the sequence's ``missing_reasons``) that
+    training skips and prediction interpolates. The models sample their M input points with
+    replacement, so a scan of fewer than M points still fills the input, with repeats; what it
+    must have is enough distinct points for the encoder's kNN graph (k = 12 in the cpu presets,
+    20 in the paper's) and for normals, so the floor is 32. The default, 256, is the cpu presets'
+    M (no repeats there) and far below what any KITTI scan keeps after the presets (thousands).
+    A scan that fills P_max is usable whatever ``min_points`` (:attr:`usable_points`).
     """
 
     max_points: int = Field(80_000, ge=1)
+    min_points: int = Field(256, ge=32)
     seed: int = Field(0, ge=0)
+
+    @property
+    def usable_points(self) -> int:
+        """The fewest valid points a stored scan may have: ``min(min_points, max_points)``."""
+        return min(self.min_points, self.max_points)
 
 
 class StoreLayoutConfig(StrictModel):

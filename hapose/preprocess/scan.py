@@ -9,11 +9,13 @@ import numpy as np
 
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.steps import (
+    PLAUSIBLE_RANGE,
     correct_vertical_angle,
     crop_range,
     estimate_normals,
     fit_ground_plane,
     pad_points,
+    plausible_rows,
     remove_plane,
     scan_seed,
     voxel_downsample,
@@ -32,12 +34,46 @@ class ScanResult:
         num_points: valid rows.
         ground_plane: ``(4,)`` the removed plane, NaN when none was accepted.
         seconds: wall time of each step (:data:`STEPS`).
+        counts: points left after each stage: ``read``, ``finite`` (no NaN, inf or absurd value:
+            :func:`~hapose.preprocess.steps.plausible_rows`),
+            ``crop``, ``voxel`` and ``ground`` (when those steps run); :func:`too_few_points` reports
+            them.
     """
 
     points: np.ndarray
     num_points: int
     ground_plane: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+def too_few_points(result: ScanResult, config: PreprocessConfig) -> str | None:
+    """Why a preprocessed scan cannot be used (fewer than ``padding.min_points`` points, see
+    :attr:`~hapose.preprocess.config.PaddingConfig.usable_points`), or ``None`` when it can.
+
+    The reason says at which stage the points went: ``"keeps 0 points after preprocessing, fewer
+    than padding.min_points 256 (all 120000 are NaN or inf)"``.
+    """
+    need = config.padding.usable_points
+    if result.num_points >= need:
+        return None
+    c = result.counts
+    if c.get("read") == 0:
+        why = "the file holds no point"
+    elif c.get("finite") == 0:
+        why = f"all {c['read']} are NaN, inf or farther than {PLAUSIBLE_RANGE:g} m"
+    elif c.get("crop") == 0:
+        crop = config.crop
+        why = (
+            f"none of its {c['finite']} points lies in the crop range "
+            f"{crop.min_range:g}-{'inf' if crop.max_range is None else f'{crop.max_range:g}'} m"
+        )
+    else:
+        stages = [("read", "read"), ("crop", "after the crop"), ("voxel", "after the voxel grid"),
+                  ("ground", "after ground removal")]
+        why = ", ".join(f"{c[k]} {label}" for k, label in stages if k in c)
+    n = result.num_points
+    return f"keeps {n} point{'' if n == 1 else 's'} after preprocessing, fewer than padding.min_points {need} ({why})"
 
 
 def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) -> ScanResult:
@@ -57,13 +93,16 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
         seconds[name] = now - t
         t = now
 
+    counts = {"read": len(raw), "finite": int(plausible_rows(raw).sum())}
     pts = crop_range(raw, config.crop.min_range, config.crop.max_range)
+    counts["crop"] = len(pts)
     lap("crop")
     if config.correction.kitti_vertical_angle:
         pts = correct_vertical_angle(pts, config.correction.angle_deg)
     lap("correction")
     if config.voxel.size is not None:
         pts = voxel_downsample(pts, config.voxel.size)
+        counts["voxel"] = len(pts)
     lap("voxel")
     seed = scan_seed(frame_id, config.padding.seed)
     plane = None
@@ -81,6 +120,7 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
             seed=ransac_seed,
         )
         pts = remove_plane(pts, plane, g.distance_threshold)
+    counts["ground"] = len(pts)
     lap("ground")
     pts = estimate_normals(pts, config.normals.radius, config.normals.max_nn)
     lap("normals")
@@ -91,4 +131,5 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
         num_points=count,
         ground_plane=np.full(4, np.nan) if plane is None else plane,
         seconds=seconds,
+        counts=counts,
     )

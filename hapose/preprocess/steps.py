@@ -18,8 +18,21 @@ def scan_seed(frame_id: int, seed: int = 0) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed), int(frame_id)])
 
 
+PLAUSIBLE_RANGE = 10_000.0
+"""Metres: a coordinate beyond it is no LiDAR return but a damaged value (and would overflow the
+voxel grid's indices)."""
+
+
+def plausible_rows(points: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: rows without NaN or inf and with x y z within :data:`PLAUSIBLE_RANGE`."""
+    with np.errstate(invalid="ignore"):  # signalling NaNs of a damaged file
+        return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) < PLAUSIBLE_RANGE).all(axis=1)
+
+
 def crop_range(points: np.ndarray, min_range: float = 0.0, max_range: float | None = None) -> np.ndarray:
-    """Keep the points whose distance to the sensor lies in ``[min_range, max_range)``.
+    """Keep the points whose distance to the sensor lies in ``[min_range, max_range)``; a point
+    with a NaN, an infinite or an absurd value (a damaged file, :func:`plausible_rows`) is
+    dropped whatever the range.
 
     Args:
         points: ``(N, C)``, columns 0-2 are x y z in metres.
@@ -27,8 +40,10 @@ def crop_range(points: np.ndarray, min_range: float = 0.0, max_range: float | No
     Returns:
         ``(M, C)`` the kept rows, in their original order.
     """
-    r = np.linalg.norm(points[:, :3], axis=1)
-    keep = r >= min_range
+    ok = plausible_rows(points)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN, inf, huge values: those rows are dropped anyway
+        r = np.linalg.norm(points[:, :3], axis=1)
+    keep = ok & (r >= min_range)
     if max_range is not None:
         keep &= r < max_range
     return points[keep]

@@ -194,6 +194,7 @@ class PoseStore:
                     "complete": s.complete,
                     "num_scans": s.num_scans,
                     "missing_frames": s.entry.get("missing_frames", []),
+                    "missing_reasons": s.entry.get("missing_reasons", {}),
                     "has_gt": s.has_gt,
                     "mean_points": float(nvalid[ok].mean()) if ok.any() else 0.0,
                     "bytes_uncompressed": int(raw),

@@ -47,6 +47,7 @@ class SequenceMeta:
         poses_velo: ``(F, 4, 4)`` GT ``T_velo0_veloi`` or ``None``.
         source_fingerprint: identity of the source files.
         missing: 0-based indices of scans skipped as bad.
+        missing_reasons: index -> why, for the ``missing`` scans (one line naming the file).
         source: where the sequence comes from (``"kitti-odometry"``).
     """
 
@@ -57,6 +58,7 @@ class SequenceMeta:
     poses_velo: np.ndarray | None
     source_fingerprint: str
     missing: tuple[int, ...] = field(default_factory=tuple)
+    missing_reasons: dict[int, str] = field(default_factory=dict)
     source: str = "kitti-odometry"
 
     @property
@@ -199,9 +201,24 @@ class StoreWriter:
                 "source_fingerprint": meta.source_fingerprint,
                 "has_gt": meta.poses_velo is not None,
                 "missing_frames": [int(meta.frame_ids[i]) for i in meta.missing],
+                "missing_reasons": {
+                    str(int(meta.frame_ids[i])): meta.missing_reasons.get(i, "skipped as broken") for i in meta.missing
+                },
             },
         )
         return list(range(n_shards))
+
+    def record_missing(self, name: str, reasons: dict[int, str]) -> None:
+        """Record scans (0-based index -> why) found unusable while preprocessing as missing."""
+        if not reasons:
+            return
+        entry = self.sequences[name]
+        frame_ids = np.asarray(self.root[name]["frame_ids"][:])
+        recorded = dict(entry.get("missing_reasons", {}))
+        recorded.update({str(int(frame_ids[i])): reason for i, reason in reasons.items()})
+        entry["missing_reasons"] = dict(sorted(recorded.items(), key=lambda kv: int(kv[0])))
+        entry["missing_frames"] = sorted({*entry.get("missing_frames", []), *(int(frame_ids[i]) for i in reasons)})
+        self._set_entry(name, entry)
 
     def _create_sequence(self, meta: SequenceMeta) -> None:
         from hapose.geometry import consecutive_relative
@@ -261,7 +278,18 @@ class StoreWriter:
         meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
         fp = content_fingerprint(np.asarray(g["checksums"][:]), meta)
         entry = self.sequences[name]
-        entry.update({"complete": True, "content_fingerprint": fp})
+        # The missing scans are the ones stored as not ok; a reason a killed run could not record
+        # (its shard written, the driver gone) is named as such.
+        missing = [int(f) for f in np.asarray(g["frame_ids"][:])[~np.asarray(g["scan_ok"][:], dtype=bool)]]
+        reasons = dict(entry.get("missing_reasons", {}))
+        for f in missing:
+            reasons.setdefault(str(f), "unusable after preprocessing (its reason was lost by an interrupted run)")
+        entry.update({
+            "complete": True,
+            "content_fingerprint": fp,
+            "missing_frames": missing,
+            "missing_reasons": {str(f): reasons[str(f)] for f in missing},
+        })
         self._set_entry(name, entry)
         return fp
 

@@ -123,3 +123,75 @@ def test_missing_kitti_root(tmp_path):
         f"error: {tmp_path / 'nokitti'} does not exist; "
         "expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
     )
+
+
+def _store_of(tmp_path):
+    return tmp_path / "s.zarr"
+
+
+def test_scan_without_usable_points_is_an_error_then_missing_with_skip(tiny_kitti, tmp_path):
+    root = tiny_kitti
+    scan = root / "sequences" / "00" / "velodyne" / "000001.bin"
+    np.full((500, 4), np.nan, dtype=np.float32).tofile(scan)
+    store = _store_of(tmp_path)
+    reason = (
+        f"{scan} keeps 0 points after preprocessing, fewer than padding.min_points 256 "
+        "(all 500 are NaN, inf or farther than 10000 m)"
+    )
+    r = invoke("preprocess", root, store, "--config", "fast", "--workers", "1", "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {reason}; check the scan against the KITTI archive, or pass --skip-bad-scans to record it as missing\n"
+    )
+    ps = PoseStore(store)
+    assert ps.complete_sequences == []  # nothing claimed complete
+    assert not ps.sequence("00", require_complete=False).array("shard_done").any()
+
+    r = invoke("preprocess", root, store, "--config", "fast", "--workers", "1", "--quiet", "--skip-bad-scans")
+    assert r.exit_code == 0, r.output
+    assert "sequence 00: 3 scans, resumed" in r.stdout
+    seq = PoseStore(store).sequence("00")
+    assert seq.array("scan_ok").tolist() == [True, False, True]
+    assert seq.num_points[1] == 0 and seq.num_points[[0, 2]].min() >= 256
+    assert seq.entry["missing_frames"] == [1]
+    assert seq.entry["missing_reasons"] == {"1": reason}
+    r = invoke("inspect", store, "--verify", "--quiet")
+    assert r.exit_code == 0
+    assert f"missing   00 frame 000001: {reason}" in r.stdout.splitlines()
+    assert r.stdout.splitlines()[-1] == "verified: 3 scans of 1 sequences match their checksums and fingerprints"
+
+
+def test_gap_in_scan_numbering_is_one_line(kitti_tree, tmp_path):
+    root = kitti_tree("kitti", num_scans=4)
+    velo = root / "sequences" / "00" / "velodyne"
+    (velo / "000002.bin").unlink()
+    r = invoke("preprocess", root, _store_of(tmp_path), "--config", "fast", "--quiet")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {velo / '000002.bin'} is missing, a gap in scans 000000 to 000003: KITTI pairs line i of times.txt "
+        "and poses/00.txt with scan i, so every later scan would take another scan's time and pose; restore the "
+        "scan, or pass --skip-bad-scans to record it as missing\n"
+    )
+    assert not _store_of(tmp_path).exists()
+
+
+def test_kitti_root_that_is_a_file(tmp_path):
+    root = tmp_path / "odometry.zip"
+    root.write_bytes(b"PK")
+    r = invoke("preprocess", root, _store_of(tmp_path))
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {root} is a file; expected the KITTI odometry root folder holding sequences/XX/velodyne/*.bin\n"
+    )
+
+
+def test_workers_above_the_cores_are_capped_with_one_warning(tiny_kitti, tmp_path, monkeypatch):
+    import hapose.pipelines.preprocess as pp
+
+    monkeypatch.setattr(pp, "default_workers", lambda: 1)
+    r = invoke("preprocess", tiny_kitti, _store_of(tmp_path), "--config", "fast", "--workers", "64", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert r.stderr == (
+        "WARNING hapose.pipelines.preprocess: --workers 64 exceeds the 1 core this process may use; capped at 1\n"
+    )
+    assert r.stdout.splitlines()[-1].endswith(", 1 workers)")

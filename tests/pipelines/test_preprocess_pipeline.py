@@ -101,3 +101,26 @@ def test_sigkill_then_resume_gives_the_uninterrupted_store(kitti_sample, tmp_pat
     subprocess.run(run(clean), env=env, check=True, capture_output=True)
     assert tree_bytes(killed) == tree_bytes(clean)
     assert PoseStore(killed).verify() == {"00": 11, "03": 10, "05": 10, "07": 10}
+
+
+def test_ctrl_c_is_one_line_exit_130_and_the_store_resumes(kitti_sample, tmp_path):
+    """Ctrl-C at a terminal signals the whole foreground process group, dask's workers included:
+    one line and exit code 130, no worker traceback, and the same command finishes the store."""
+    store = tmp_path / "store"
+    cmd = [sys.executable, "-m", "hapose.cli.app", "preprocess", str(kitti_sample), str(store),
+           "--sequences", "07", "--config", "fast", "--workers", "1", "--quiet"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not any(store.glob("*/shard_done/c/*")):
+        time.sleep(0.02)
+    assert proc.poll() is None, "preprocess ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err == "interrupted: re-run the same command to resume\n"
+    assert PoseStore(store).complete_sequences == []
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    assert PoseStore(store).verify() == {"07": 10}

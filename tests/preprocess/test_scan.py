@@ -1,9 +1,12 @@
+import warnings
+
 import numpy as np
 import pytest
 
 from hapose.datasets import open_kitti
 from hapose.errors import ConfigError
-from hapose.preprocess import CHANNELS, PreprocessConfig, load_preprocess_config, preprocess_scan
+from hapose.preprocess import CHANNELS, PreprocessConfig, load_preprocess_config, preprocess_scan, too_few_points
+from hapose.preprocess.steps import crop_range
 
 
 @pytest.mark.kitti
@@ -55,3 +58,72 @@ def test_presets_load_and_unknown_keys_fail(tmp_path):
 
 def test_config_defaults_are_the_paper_preset():
     assert PreprocessConfig() == load_preprocess_config("paper")
+
+
+def test_min_points_default_floor_and_presets(tmp_path):
+    assert PreprocessConfig().padding.min_points == 256
+    assert {load_preprocess_config(n).padding.min_points for n in ("paper", "fast", "sim")} == {256}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("preprocess:\n  padding:\n    min_points: 8\n")
+    with pytest.raises(ConfigError) as exc:
+        load_preprocess_config(str(bad))
+    assert str(exc.value) == f"{bad}: padding.min_points: Input should be greater than or equal to 32"
+    # A scan that fills P_max is usable whatever min_points (stores of tiny P_max, tests).
+    tiny = PreprocessConfig.model_validate({"padding": {"max_points": 16}})
+    assert tiny.padding.usable_points == 16
+
+
+def _ring(rng, n=3000):
+    """Points on walls 5-20 m around the sensor, above the ground."""
+    a = rng.uniform(0, 2 * np.pi, n)
+    r = rng.uniform(5, 20, n)
+    return np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(-1, 3, n), rng.uniform(0, 1, n)], 1).astype(np.float32)
+
+
+def test_scans_without_usable_points_say_why():
+    cfg = load_preprocess_config("sim")
+    rng = np.random.default_rng(0)
+    good = preprocess_scan(_ring(rng), 0, cfg)
+    assert good.num_points >= 256 and too_few_points(good, cfg) is None
+
+    nan = np.full((500, 4), np.nan, dtype=np.float32)
+    r = preprocess_scan(nan, 1, cfg)
+    assert (r.num_points, too_few_points(r, cfg)) == (
+        0, "keeps 0 points after preprocessing, fewer than padding.min_points 256 (all 500 are NaN, inf or farther "
+        "than 10000 m)"
+    )
+    near = _ring(rng, 500)
+    near[:, :3] *= 0.1  # all within 2 m: inside the crop's 2.5 m
+    r = preprocess_scan(near, 2, cfg)
+    assert too_few_points(r, cfg) == (
+        "keeps 0 points after preprocessing, fewer than padding.min_points 256 "
+        "(none of its 500 points lies in the crop range 2.5-80 m)"
+    )
+    ground = rng.uniform([-20, -20, -1.73, 0], [20, 20, -1.73, 1], size=(3000, 4)).astype(np.float32)
+    r = preprocess_scan(ground, 3, cfg)
+    c = r.counts
+    assert c["ground"] == 0 and c["voxel"] > 256
+    assert too_few_points(r, cfg) == (
+        "keeps 0 points after preprocessing, fewer than padding.min_points 256 "
+        f"({c['read']} read, {c['crop']} after the crop, {c['voxel']} after the voxel grid, 0 after ground removal)"
+    )
+    one = preprocess_scan(np.array([[5, 5, 0, 0.5]], np.float32), 4, cfg)
+    assert too_few_points(one, cfg).startswith("keeps 1 point after preprocessing, fewer than padding.min_points 256")
+    # The threshold is the config's.
+    stricter = cfg.model_copy(update={"padding": cfg.padding.model_copy(update={"min_points": good.num_points + 1})})
+    assert too_few_points(good, stricter).startswith(
+        f"keeps {good.num_points} points after preprocessing, fewer than padding.min_points {good.num_points + 1} ("
+    )
+
+
+def test_damaged_scan_values_raise_no_numpy_warning():
+    """A scan of random bytes (a damaged file of the right size) holds NaN, inf and huge values:
+    they are dropped by the crop without a RuntimeWarning on the way."""
+    garbage = np.frombuffer(np.random.default_rng(0).bytes(16 * 2000), dtype=np.float32).reshape(-1, 4).copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = preprocess_scan(garbage, 0, load_preprocess_config("paper"))
+        kept = crop_range(garbage)
+    assert np.isfinite(r.points).all() and too_few_points(r, load_preprocess_config("paper")) is not None
+    assert np.isfinite(kept).all() and np.abs(kept[:, :3]).max() < 10_000
+    assert len(kept) == (np.isfinite(garbage).all(axis=1) & (np.abs(garbage[:, :3]) < 10_000).all(axis=1)).sum()
