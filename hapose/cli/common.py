@@ -49,6 +49,8 @@ def setup_logging(verbose: bool = False) -> None:
     # from dask's config when first imported; only its problems matter here.
     if not verbose:
         os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "warning")
+        # ... and where it is imported already (a library caller, tests), on its logger itself
+        logging.getLogger("distributed").setLevel(logging.WARNING)
 
 
 def human_bytes(n: float) -> str:

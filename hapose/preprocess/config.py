@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, model_serializer, model_validator
 
 from hapose.config import StrictModel
 
@@ -61,6 +61,9 @@ class NormalsConfig(StrictModel):
     max_nn: int = Field(30, ge=3)
 
 
+MIN_POINTS_DEFAULT = 256
+
+
 class PaddingConfig(StrictModel):
     """Deterministic padding to ``max_points`` (P_max), and the fewest points a usable scan keeps.
 
@@ -79,13 +82,23 @@ class PaddingConfig(StrictModel):
     """
 
     max_points: int = Field(80_000, ge=1)
-    min_points: int = Field(256, ge=32)
+    min_points: int = Field(MIN_POINTS_DEFAULT, ge=32)
     seed: int = Field(0, ge=0)
 
     @property
     def usable_points(self) -> int:
         """The fewest valid points a stored scan may have: ``min(min_points, max_points)``."""
         return min(self.min_points, self.max_points)
+
+    @model_serializer(mode="wrap")
+    def _min_points_only_when_set(self, handler):
+        # At its default, min_points is left out of the dump, so a store's preprocess_config and
+        # config_fingerprint (and the fingerprints checkpoints record) are those of the same store
+        # written before the field existed; its scans are the same bytes when none fell short.
+        data = handler(self)
+        if self.min_points == MIN_POINTS_DEFAULT:
+            data.pop("min_points", None)
+        return data
 
 
 class StoreLayoutConfig(StrictModel):

@@ -73,6 +73,21 @@ def test_min_points_default_floor_and_presets(tmp_path):
     assert tiny.padding.usable_points == 16
 
 
+def test_min_points_at_its_default_keeps_the_config_fingerprint_of_before():
+    """The default is left out of the dump: stores of a default config keep the config fingerprint
+    they had before the field (this one is the paper preset's, as commit 586643a computed it)."""
+    from hapose.config import config_fingerprint
+
+    assert "min_points" not in PreprocessConfig().model_dump(mode="json")["padding"]
+    assert config_fingerprint(PreprocessConfig()) == (
+        "sha256:2a2864cee02f5b45de096d90f1d7755d37ba8d4828396df8435b0ec0a6484d51"
+    )
+    other = PreprocessConfig.model_validate({"padding": {"min_points": 300}})
+    assert other.model_dump(mode="json")["padding"]["min_points"] == 300
+    assert PreprocessConfig.model_validate(other.model_dump(mode="json")) == other
+    assert config_fingerprint(other) != config_fingerprint(PreprocessConfig())
+
+
 def _ring(rng, n=3000):
     """Points on walls 5-20 m around the sensor, above the ground."""
     a = rng.uniform(0, 2 * np.pi, n)
