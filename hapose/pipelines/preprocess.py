@@ -7,7 +7,8 @@ which tasks finish: every random choice is seeded by the scan's frame id.
 
 A scan left with fewer than ``padding.min_points`` points is an error, or with ``skip_bad_scans``
 a missing scan whose reason the sequence's ``missing_reasons`` keeps. Ctrl-C stops the workers
-quietly (they ignore SIGINT; the driver shuts the cluster down) and leaves a resumable store.
+quietly (they start with SIGINT blocked; the driver shuts the cluster down) and leaves a
+resumable store.
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ class ScanResult:
         ground_plane: ``(4,)`` the removed plane, NaN when none was accepted.
         seconds: wall time of each step (:data:`STEPS`).
         counts: points left after each stage: ``read``, ``finite`` (no NaN, inf or absurd value:
-            :func:`~hapose.preprocess.steps.plausible_rows`),
+            :func:`~hapose.preprocess.steps.plausible_rows`; counted only for a scan that falls short),
             ``crop``, ``voxel`` and ``ground`` (when those steps run); :func:`too_few_points` reports
             them.
     """
@@ -93,7 +93,7 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
         seconds[name] = now - t
         t = now
 
-    counts = {"read": len(raw), "finite": int(plausible_rows(raw).sum())}
+    counts = {"read": len(raw)}
     pts = crop_range(raw, config.crop.min_range, config.crop.max_range)
     counts["crop"] = len(pts)
     lap("crop")
@@ -126,6 +126,8 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
     lap("normals")
     padded, count = pad_points(pts, config.padding.max_points, seed)
     lap("padding")
+    if count < config.padding.usable_points:  # for too_few_points' reason; not worth a pass otherwise
+        counts["finite"] = int(plausible_rows(raw).sum())
     return ScanResult(
         points=padded,
         num_points=count,

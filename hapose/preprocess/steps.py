@@ -19,14 +19,22 @@ def scan_seed(frame_id: int, seed: int = 0) -> np.random.SeedSequence:
 
 
 PLAUSIBLE_RANGE = 10_000.0
-"""Metres: a coordinate beyond it is no LiDAR return but a damaged value (and would overflow the
-voxel grid's indices)."""
+"""Metres: a point farther than that is no LiDAR return but a damaged value (and would overflow
+the voxel grid's indices)."""
+
+
+def _range_and_plausible(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN, inf, huge values: rows dropped anyway
+        r = np.linalg.norm(points[:, :3], axis=1)
+        ok = r < PLAUSIBLE_RANGE  # False for NaN and inf too
+        if points.shape[1] > 3:
+            ok &= np.isfinite(points[:, 3:]).all(axis=1)
+    return r, ok
 
 
 def plausible_rows(points: np.ndarray) -> np.ndarray:
-    """``(N,)`` bool: rows without NaN or inf and with x y z within :data:`PLAUSIBLE_RANGE`."""
-    with np.errstate(invalid="ignore"):  # signalling NaNs of a damaged file
-        return np.isfinite(points).all(axis=1) & (np.abs(points[:, :3]) < PLAUSIBLE_RANGE).all(axis=1)
+    """``(N,)`` bool: rows without NaN or inf whose point lies within :data:`PLAUSIBLE_RANGE`."""
+    return _range_and_plausible(points)[1]
 
 
 def crop_range(points: np.ndarray, min_range: float = 0.0, max_range: float | None = None) -> np.ndarray:
@@ -40,10 +48,8 @@ def crop_range(points: np.ndarray, min_range: float = 0.0, max_range: float | No
     Returns:
         ``(M, C)`` the kept rows, in their original order.
     """
-    ok = plausible_rows(points)
-    with np.errstate(invalid="ignore", over="ignore"):  # NaN, inf, huge values: those rows are dropped anyway
-        r = np.linalg.norm(points[:, :3], axis=1)
-    keep = ok & (r >= min_range)
+    r, keep = _range_and_plausible(points)
+    keep &= r >= min_range
     if max_range is not None:
         keep &= r < max_range
     return points[keep]

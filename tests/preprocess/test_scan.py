@@ -140,5 +140,7 @@ def test_damaged_scan_values_raise_no_numpy_warning():
         r = preprocess_scan(garbage, 0, load_preprocess_config("paper"))
         kept = crop_range(garbage)
     assert np.isfinite(r.points).all() and too_few_points(r, load_preprocess_config("paper")) is not None
-    assert np.isfinite(kept).all() and np.abs(kept[:, :3]).max() < 10_000
-    assert len(kept) == (np.isfinite(garbage).all(axis=1) & (np.abs(garbage[:, :3]) < 10_000).all(axis=1)).sum()
+    assert np.isfinite(kept).all() and np.linalg.norm(kept[:, :3], axis=1).max() < 10_000
+    with np.errstate(all="ignore"):
+        near = np.linalg.norm(garbage[:, :3].astype(np.float64), axis=1) < 10_000
+    assert len(kept) == (near & np.isfinite(garbage[:, 3])).sum() > 0
