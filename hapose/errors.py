@@ -50,3 +50,21 @@ class CheckpointNotFoundError(HaposeError, FileNotFoundError):
 
 class CheckpointError(HaposeError, ValueError):
     """A file is not a hapose checkpoint, or holds a config this hapose cannot build."""
+
+
+class DamagedScanError(IntegrityError):
+    """A stored scan cannot be read back as it was written: its chunk file is missing, cannot be
+    decoded or does not match the scan's checksum.
+
+    Attributes:
+        sequence: the sequence's name; index: the scan's index in it; frame: its frame id;
+        chunk: the key of the chunk file (shard) involved, relative to the store.
+    """
+
+    def __init__(self, message: str, *, sequence: str = "", index: int = -1, frame: int = -1, chunk: str = ""):
+        super().__init__(message)
+        self.sequence, self.index, self.frame, self.chunk = sequence, index, frame, chunk
+
+
+class StoreLockedError(StoreError):
+    """Another process holds a store's write lock."""

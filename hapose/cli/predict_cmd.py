@@ -24,6 +24,9 @@ def predict(
     batch_size: int = typer.Option(16, "--batch-size", "-b", min=1, help="Windows per forward pass."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
     stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
+    skip_bad_scans: bool = typer.Option(
+        False, "--skip-bad-scans", help="Leave damaged scans out (interpolated, listed in run.json) instead of failing."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
@@ -33,7 +36,9 @@ def predict(
     setup_logging()
     config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch)
     names = parse_sequences(sequences) if sequences is not None else None
-    report = run_predict(store, checkpoint, out_dir, sequences=names, config=config, progress=not quiet)
+    report = run_predict(
+        store, checkpoint, out_dir, sequences=names, config=config, progress=not quiet, skip_bad_scans=skip_bad_scans
+    )
     for name, info in report.sequences.items():
         typer.echo(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "

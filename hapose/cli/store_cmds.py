@@ -78,7 +78,10 @@ def inspect(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
-    """Show a store's sequences, parameters and size; --verify checks every chunk."""
+    """Show a store's sequences, parameters and size; --verify checks every chunk.
+
+    A sequence whose arrays do not all open is shown as DAMAGED, and the command exits 2 naming it.
+    """
     from tqdm.auto import tqdm
 
     from hapose.store import PoseStore
@@ -101,9 +104,15 @@ def inspect(
         for s in info["sequences"]:
             typer.echo(
                 f"{s['name']:<9}{s['num_scans']:>7}{len(s['missing_frames']):>9}{s['mean_points']:>10.0f}"
-                f"{'yes' if s['has_gt'] else 'no':>5}{'yes' if s['complete'] else 'NO':>10}"
+                f"{'yes' if s['has_gt'] else 'no':>5}"
+                f"{'DAMAGED' if s.get('damaged') else 'yes' if s['complete'] else 'NO':>10}"
                 f"{human_bytes(s['bytes_stored']):>12}"
             )
+    damaged = [s["damaged"] for s in info["sequences"] if s.get("damaged")]
+    if damaged:
+        from hapose.errors import IntegrityError
+
+        raise IntegrityError(damaged[0])
     if verify:
         total = sum(s["num_scans"] for s in info["sequences"])
         with tqdm(total=total, unit="scan", desc="verify", disable=quiet) as bar:

@@ -36,7 +36,7 @@ import numpy as np
 from pydantic import Field
 
 from hapose.config import StrictModel
-from hapose.errors import ConfigError, HaposeError
+from hapose.errors import ConfigError, DamagedScanError, HaposeError
 
 if TYPE_CHECKING:
     from hapose.model import ModelConfig, SampledScans, ScanSampler
@@ -110,7 +110,10 @@ def file_sha256(path: Path) -> str:
 
 class _ScanReader:
     """Map-style dataset: scan ``indices[k]`` of a stored sequence -> its sampled rows
-    ``(max(M, R), C)`` (:meth:`~hapose.model.ScanSampler.sample_rows`), with seed (seed, scan index)."""
+    ``(max(M, R), C)`` (:meth:`~hapose.model.ScanSampler.sample_rows`), with seed (seed, scan index).
+
+    A scan that cannot be read comes back as its :class:`~hapose.errors.HaposeError`, as data: torch
+    re-raises a worker's exception with the worker's traceback folded into its message."""
 
     def __init__(self, location: str, name: str, indices: np.ndarray, sampler: ScanSampler, seed: int):
         self.location, self.name, self.indices, self.sampler, self.seed = location, name, indices, sampler, seed
@@ -119,13 +122,16 @@ class _ScanReader:
     def __len__(self) -> int:
         return len(self.indices)
 
-    def __getitem__(self, k: int) -> np.ndarray:
+    def __getitem__(self, k: int) -> np.ndarray | HaposeError:
         from hapose.store import PoseStore
 
-        if self._seq is None:
-            self._seq = PoseStore(self.location).sequence(self.name)
-        i = int(self.indices[k])
-        return self.sampler.sample_rows([self._seq.scan(i)], np.random.default_rng([self.seed, i]))[0]
+        try:
+            if self._seq is None:
+                self._seq = PoseStore(self.location).sequence(self.name)
+            i = int(self.indices[k])
+            return self.sampler.sample_rows([self._seq.scan(i)], np.random.default_rng([self.seed, i]))[0]
+        except HaposeError as exc:
+            return exc
 
 
 def read_sampled_scans(
@@ -137,18 +143,34 @@ def read_sampled_scans(
     seed: int = 0,
     num_workers: int = 2,
     progress: bool = False,
+    on_damaged=None,
 ) -> SampledScans:
     """The model's input for scans ``indices`` of a stored sequence, in order: each sampled by
     ``sampler`` with seed (seed, scan index), so ``points`` is ``(len(indices), M, C)`` (and
-    ``reference`` ``(len(indices), R, C)`` for a model that reads one)."""
+    ``reference`` ``(len(indices), R, C)`` for a model that reads one).
+
+    Every scan is checked against its stored checksum. ``on_damaged``: None, a damaged scan raises
+    its :class:`~hapose.errors.DamagedScanError`; else ``on_damaged(error)`` is called and the scan
+    left out (the result then holds the scans not reported, in order).
+    """
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     loader = DataLoader(
-        _ScanReader(location, name, indices, sampler, seed), batch_size=64, num_workers=num_workers, collate_fn=np.stack
+        _ScanReader(location, name, indices, sampler, seed), batch_size=64, num_workers=num_workers, collate_fn=list
     )
-    rows = list(tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False))
-    return sampler.split(np.concatenate(rows))
+    rows = []
+    for batch in tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False):
+        for item in batch:
+            if isinstance(item, DamagedScanError) and on_damaged is not None:
+                on_damaged(item)
+            elif isinstance(item, HaposeError):
+                raise item
+            else:
+                rows.append(item)
+    if not rows:
+        raise HaposeError(f"sequence {name} in {location}: none of its {len(indices)} scans could be read")
+    return sampler.split(np.stack(rows))
 
 
 def predict_windows(
@@ -195,6 +217,7 @@ def run_predict(
     config: PredictConfig | None = None,
     num_workers: int = 2,
     progress: bool = True,
+    skip_bad_scans: bool = False,
 ) -> PredictReport:
     """Predict whole-sequence trajectories; see the module docstring.
 
@@ -206,9 +229,13 @@ def run_predict(
             :func:`hapose.datasets.parse_sequences`); default every complete sequence.
         config: windows, batches, device, stitching and seed (:class:`PredictConfig`).
         num_workers: DataLoader workers reading scans.
+        skip_bad_scans: a damaged scan (missing chunk, checksum mismatch) is left out and
+            interpolated like a scan missing from the store, and listed in run.json
+            (``sequences.XX.damaged_frames``), instead of failing.
 
     Raises:
-        HaposeError: a bad store, checkpoint, option, or a sequence of fewer than 2 valid scans.
+        HaposeError: a bad store, checkpoint, option, or a sequence of fewer than 2 valid scans;
+            DamagedScanError: a damaged scan, without ``skip_bad_scans``.
     """
     from tqdm.auto import tqdm
 
@@ -243,9 +270,24 @@ def run_predict(
             raise HaposeError(
                 f"sequence {name} in {store_location} has {len(indices)} valid scans; prediction needs at least 2"
             )
+        damaged: list[int] = []
+
+        def skip(exc: DamagedScanError, damaged=damaged) -> None:
+            logger.warning("%s; left out and interpolated (--skip-bad-scans)", exc)
+            damaged.append(exc.index)
+
         scans = read_sampled_scans(
-            str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers, progress=progress
+            str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers, progress=progress,
+            on_damaged=skip if skip_bad_scans else None,
         )
+        if damaged:
+            valid[damaged] = False
+            indices = np.flatnonzero(valid)
+            if len(indices) < 2:
+                raise HaposeError(
+                    f"sequence {name} in {store_location} has {len(indices)} valid scans once {len(damaged)} damaged "
+                    "ones are left out; prediction needs at least 2"
+                )
         t_read = time.perf_counter() - t0
         bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
         t1 = time.perf_counter()
@@ -257,7 +299,8 @@ def run_predict(
         info = {
             "num_scans": int(len(valid)),
             "windows": len(starts),
-            "missing_frames": [int(f) for f in seq.array("frame_ids")[~valid]],
+            "missing_frames": [int(f) for f in seq.array("frame_ids")[~seq.array("scan_ok").astype(bool)]],
+            "damaged_frames": [int(f) for f in seq.array("frame_ids")[sorted(damaged)]],
             "read_seconds": t_read,
             "inference_seconds": t_infer,
             "seconds_per_window": t_infer / len(starts),

@@ -147,12 +147,19 @@ def run_preprocess(
         client: an existing ``distributed.Client`` to use (benchmarks, tests).
 
     Raises:
-        HaposeError: bad input (dataset, config/store mismatch); nothing is written then.
+        HaposeError: bad input (dataset, config/store mismatch, a folder that is not a hapose
+            store, a store another process is writing); nothing is written then.
     """
+    drives = open_kitti(kitti_root, sequences, skip_bad_scans=skip_bad_scans)
+    # The writer holds the store's lock until the end of the run, errors and Ctrl-C included.
+    with StoreWriter(store, config, overwrite=overwrite) as writer:
+        return _write(drives, writer, store, config, workers, scheduler, progress, client)
+
+
+def _write(drives, writer: StoreWriter, store, config: PreprocessConfig, workers, scheduler, progress,
+           client) -> PreprocessReport:
     from tqdm.auto import tqdm
 
-    drives = open_kitti(kitti_root, sequences, skip_bad_scans=skip_bad_scans)
-    writer = StoreWriter(store, config, overwrite=overwrite)
     report = PreprocessReport(store=str(store))
     S = config.store.scans_per_shard
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from hapose.errors import IntegrityError, StoreError, StoreNotFoundError
+from hapose.errors import DamagedScanError, HaposeError, IntegrityError, StoreError, StoreNotFoundError
 from hapose.preprocess.config import PreprocessConfig
-from hapose.store.location import local_path, open_zarr_store
+from hapose.store.location import local_path, open_zarr_store, os_error_line
 from hapose.store.schema import (
     FORMAT_NAME,
     META_ARRAYS,
@@ -25,19 +25,50 @@ from hapose.store.schema import (
 logger = logging.getLogger(__name__)
 
 
+def _sync(coro):
+    from zarr.core.sync import sync
+
+    return sync(coro)
+
+
+def rebuild_advice(location: str, name: str, attrs: dict) -> str:
+    """What to run to rebuild sequence ``name`` of a store: preprocess it again with the store's
+    config (named by preset when one matches), ``--overwrite`` replacing only that sequence."""
+    from hapose.config import PRESET_DIR, config_fingerprint
+    from hapose.errors import HaposeError
+    from hapose.preprocess.config import load_preprocess_config
+
+    for preset in sorted(PRESET_DIR.glob("*.yaml")):
+        try:
+            if config_fingerprint(load_preprocess_config(preset.stem)) == attrs.get("config_fingerprint"):
+                return (f"rebuild it with 'hapose preprocess KITTI_ROOT {location} --sequences {name} --overwrite "
+                        f"--config {preset.stem}'")
+        except HaposeError:
+            continue  # a training preset
+    return (
+        f"rebuild it with 'hapose preprocess KITTI_ROOT {location} --sequences {name} --overwrite --config CONFIG', "
+        f"CONFIG holding the store's preprocess_config ('hapose inspect {location} --json' shows it)"
+    )
+
+
 @dataclass
 class StoredSequence:
-    """One sequence of a store; per-scan data are read lazily from zarr.
+    """One sequence of a store; per-scan data are read lazily from zarr, each scan checked
+    against its stored checksum (:meth:`scan`).
 
     Attributes:
         name: sequence name.
         entry: its record in the root attributes (completion, fingerprints, missing frames).
         group: the zarr group.
+        location: the store's location (for messages).
+        store_attrs: the store's root attributes (for messages).
     """
 
     name: str
     entry: dict
     group: object
+    location: str = ""
+    store_attrs: dict = field(default_factory=dict)
 
     @property
     def num_scans(self) -> int:
@@ -53,14 +84,77 @@ class StoredSequence:
 
     @property
     def points(self):
-        """The zarr array ``(F, P_max, C)`` float32; index it to read."""
+        """The zarr array ``(F, P_max, C)`` float32; index it to read (unchecked: see :meth:`scan`)."""
+        return self.group["points"]
+
+    @functools.cached_property
+    def _points(self):
         return self.group["points"]
 
     def array(self, name: str) -> np.ndarray:
-        """A whole small array (``num_points``, ``poses``, ``timestamps``, ...) as numpy."""
+        """A whole small array (``num_points``, ``poses``, ``timestamps``, ...) as numpy; the
+        checksums and the metadata arrays are first checked against the sequence's content
+        fingerprint."""
         if name not in self.group:
             raise StoreError(f"sequence {self.name} has no array {name!r}")
-        return np.asarray(self.group[name][...])
+        if self.complete and (name == "checksums" or name in META_ARRAYS):
+            return self._content[name].copy()
+        return self._read_array(name)
+
+    def _read_array(self, name: str) -> np.ndarray:
+        arr = self.group[name]
+        try:
+            return np.asarray(arr[...])
+        except Exception as exc:  # zarr's codecs raise several types for damaged bytes
+            # Find the chunk file that is damaged, to name it.
+            for coords in np.ndindex(*arr.cdata_shape):
+                key = arr.metadata.encode_chunk_key(coords)
+                try:
+                    arr.get_block_selection(coords)
+                except Exception as chunk_exc:
+                    raise IntegrityError(
+                        f"{self.location}: {self.name}/{name}/{key} of sequence {self.name} is damaged "
+                        f"({_reason(chunk_exc)}); {self.advice()}"
+                    ) from None
+            raise IntegrityError(
+                f"{self.location}: {self.name}/{name} of sequence {self.name} cannot be read ({_reason(exc)}); "
+                f"{self.advice()}"
+            ) from None
+
+    def advice(self, check: bool = True) -> str:
+        """What to do about damage: check the whole store, rebuild the sequence."""
+        rebuild = rebuild_advice(self.location, self.name, self.store_attrs)
+        if not check:
+            return rebuild
+        return f"check the store with 'hapose inspect {self.location} --verify' and {rebuild}"
+
+    @functools.cached_property
+    def _content(self) -> dict[str, np.ndarray]:
+        """The checksums and metadata arrays, checked against the recorded content fingerprint."""
+        got = {k: self._read_array(k) for k in ("checksums", *META_ARRAYS) if k in self.group}
+        recorded = self.entry.get("content_fingerprint")
+        if recorded is not None and content_fingerprint(got["checksums"], got) != recorded:
+            missing = [
+                f"{self.name}/{k}/{key}"
+                for k in ("checksums", *META_ARRAYS)
+                if k in self.group
+                for key in self._chunk_keys(k)
+                if not self._exists(f"{self.name}/{k}/{key}")
+            ]
+            changed = ", ".join(k for k in ("checksums", *META_ARRAYS) if k in got)
+            cause = f"chunk file {missing[0]} does not exist" if missing else f"one of {changed} changed"
+            raise IntegrityError(
+                f"{self.location}: the content fingerprint does not match sequence {self.name}'s checksums and "
+                f"metadata arrays ({cause}); {self.advice(False)}"
+            )
+        return got
+
+    def _chunk_keys(self, name: str) -> list[str]:
+        arr = self.group[name]
+        return [arr.metadata.encode_chunk_key(c) for c in np.ndindex(*arr.cdata_shape)]
+
+    def _exists(self, key: str) -> bool:
+        return bool(_sync(self.group.store.exists(key)))
 
     @property
     def num_points(self) -> np.ndarray:
@@ -80,10 +174,88 @@ class StoredSequence:
     def _counts(self) -> np.ndarray:
         return self.num_points
 
-    def scan(self, index: int) -> np.ndarray:
-        """The valid rows of scan ``index``, ``(num_points, C)`` float32."""
-        n = int(self._counts[index])
-        return np.asarray(self.group["points"][index, :n])
+    def _frame(self, index: int) -> int:
+        try:
+            return int(self.array("frame_ids")[index])
+        except HaposeError:
+            return index
+
+    def _chunk_key(self, array: str, index: int) -> str:
+        """The key (relative to the store) of the chunk file of ``array`` holding scan ``index``:
+        the shard for ``points``."""
+        arr = self._points if array == "points" else self.group[array]
+        S = int(self.group.attrs["scans_per_shard"])
+        return f"{self.name}/{array}/{arr.metadata.encode_chunk_key((index // S,) + (0,) * (arr.ndim - 1))}"
+
+    def _damaged(self, index: int, what: str, detail: str = "", check: bool = True) -> DamagedScanError:
+        """The error of a scan that does not read back: names the store, the sequence, the frame,
+        the chunk file, and what to do."""
+        shard = self._chunk_key("points", index)
+        cause = f"chunk {shard} is damaged{detail}"
+        if what == "does not match its checksum":
+            # Zarr reads a missing chunk file as zeros: tell a deleted file from changed bytes.
+            for key in (shard, self._chunk_key("num_points", index), self._chunk_key("checksums", index)):
+                if not self._exists(key):
+                    what, cause = "is missing", f"chunk file {key} does not exist"
+                    break
+        frame = self._frame(index)
+        return DamagedScanError(
+            f"{self.location}: scan {index} (frame {frame}) of sequence {self.name} {what} ({cause}); "
+            f"{self.advice(check)}",
+            sequence=self.name, index=index, frame=frame, chunk=shard,
+        )
+
+    def check_scan(self, index: int, row: np.ndarray, *, advise_check: bool = True) -> None:
+        """Compare one padded row ``(P_max, C)`` with scan ``index``'s stored checksum.
+
+        Raises:
+            DamagedScanError: they differ (changed bytes, or a missing chunk file read as zeros).
+        """
+        if not np.array_equal(scan_checksum(row, int(self._counts[index])), self._content["checksums"][index]):
+            raise self._damaged(index, "does not match its checksum", check=advise_check)
+
+    def read_row(self, index: int, *, advise_check: bool = True) -> np.ndarray:
+        """The whole padded row ``(P_max, C)`` of scan ``index``, unchecked.
+
+        Raises:
+            DamagedScanError: its chunk cannot be decoded.
+            StoreError: its chunk file cannot be read (permissions, network).
+        """
+        try:
+            return np.asarray(self._points[index])
+        except OSError as exc:
+            raise StoreError(
+                f"{self.location}: scan {index} of sequence {self.name} cannot be read ({_reason(exc)})"
+            ) from None
+        except Exception as exc:  # zarr's codecs raise several types for damaged bytes
+            raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
+
+    def scan(self, index: int, *, check: bool = True) -> np.ndarray:
+        """The valid rows of scan ``index``, ``(num_points, C)`` float32.
+
+        Args:
+            index: the scan's index in the sequence.
+            check: compare the scan with its stored checksum (``False`` only to measure what the
+                check costs).
+
+        Raises:
+            DamagedScanError: the scan's chunk file is missing, cannot be decoded or does not match
+                the scan's checksum (one line naming the store, sequence, frame and chunk, and what
+                to do).
+        """
+        index = int(index)
+        if not 0 <= index < self.num_scans:
+            raise IndexError(f"scan {index} is outside sequence {self.name} of {self.num_scans} scans")
+        row = self.read_row(index)
+        if check:
+            self.check_scan(index, row)
+        return row[: int(self._counts[index])]
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception as a short phrase on one line: its type and its message's first sentence."""
+    text = " ".join(str(exc).split()).split(". ")[0].rstrip(".")
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 class PoseStore:
@@ -99,14 +271,21 @@ class PoseStore:
 
         self.location = str(location)
         path = local_path(self.location)
-        if path is not None and not (path / "zarr.json").is_file():
+        try:
+            has_root = path is None or (path / "zarr.json").is_file()
+        except OSError as exc:  # permissions: not "no such store"
+            raise StoreError(
+                f"{os_error_line(path / 'zarr.json', exc, 'read')}; check the store's permissions"
+            ) from None
+        if not has_root:
             if not path.exists():
                 raise StoreNotFoundError(f"{path} does not exist; create a store with 'hapose preprocess'")
             raise StoreError(f"{path} has no zarr.json; it is not a hapose store")
+        store = open_zarr_store(self.location, read_only=True, storage_options=storage_options)
         try:
-            self.root = zarr.open_group(
-                open_zarr_store(self.location, read_only=True, storage_options=storage_options), mode="r"
-            )
+            self.root = zarr.open_group(store, mode="r")
+        except PermissionError as exc:
+            raise StoreError(f"{os_error_line(self.location, exc, 'read')}; check the store's permissions") from None
         except FileNotFoundError:
             raise StoreNotFoundError(
                 f"{self.location} does not exist; create a store with 'hapose preprocess'"
@@ -163,7 +342,47 @@ class PoseStore:
                 f"sequence {name} in {self.location} is incomplete (an interrupted preprocess); "
                 "re-run 'hapose preprocess' with the same arguments to finish it"
             )
-        return StoredSequence(name=name, entry=entry, group=self.root[name])
+        seq = self._open_sequence(name, entry)
+        if require_complete:
+            self.check_arrays(seq)
+        return seq
+
+    def _open_sequence(self, name: str, entry: dict) -> StoredSequence:
+        try:
+            group = self.root[name]
+        except KeyError:
+            raise IntegrityError(
+                f"{self.location}: sequence {name} cannot be opened ({name}/zarr.json does not exist); "
+                f"the sequence is damaged, {rebuild_advice(self.location, name, self.attrs)}"
+            ) from None
+        except Exception as exc:
+            raise IntegrityError(
+                f"{self.location}: sequence {name} cannot be opened ({name}/zarr.json: {_reason(exc)}); "
+                f"the sequence is damaged, {rebuild_advice(self.location, name, self.attrs)}"
+            ) from None
+        return StoredSequence(name=name, entry=entry, group=group, location=self.location, store_attrs=self.attrs)
+
+    def check_arrays(self, seq: StoredSequence) -> None:
+        """Open every array a sequence must hold (a sequence is complete only if they all open).
+
+        Raises:
+            IntegrityError: one line naming the first array that does not open and what to do.
+        """
+        expected = (*PER_SCAN_ARRAYS, "shard_done", "timestamps", "frame_ids", "T_cam0_velo")
+        if seq.entry.get("has_gt"):
+            expected += ("poses", "relative_poses")
+        for arr in expected:
+            try:
+                seq.group[arr]
+                continue
+            except KeyError:
+                cause = f"{seq.name}/{arr}/zarr.json does not exist"
+            except Exception as exc:
+                cause = f"{seq.name}/{arr}/zarr.json: {_reason(exc)}"
+            raise IntegrityError(
+                f"{self.location}: array {arr} of sequence {seq.name} cannot be opened ({cause}); the sequence is "
+                f"damaged, {rebuild_advice(self.location, seq.name, self.attrs)}"
+            )
 
     def size_on_disk(self) -> int:
         """Bytes the store occupies (all keys, metadata included)."""
@@ -177,21 +396,32 @@ class PoseStore:
         seqs = []
         raw_total = stored_total = 0
         for name in self.sequence_names:
-            s = self.sequence(name, require_complete=False)
-            raw = stored = 0
-            for arr_name in PER_SCAN_ARRAYS + META_ARRAYS:
-                if arr_name in s.group:
-                    arr = s.group[arr_name]
-                    raw += arr.nbytes
-                    stored += arr.nbytes_stored()
+            entry = self.attrs["sequences"][name]
+            try:
+                s = self.sequence(name, require_complete=False)
+                self.check_arrays(s)
+                raw = stored = 0
+                for arr_name in PER_SCAN_ARRAYS + META_ARRAYS:
+                    if arr_name in s.group:
+                        arr = s.group[arr_name]
+                        raw += arr.nbytes
+                        stored += arr.nbytes_stored()
+                nvalid = s.num_points
+                ok = s.array("scan_ok")
+            except IntegrityError as exc:
+                # Shown as damaged (a complete one) or incomplete; verify and the readers raise the line.
+                seqs.append({"name": name, "complete": False, "damaged": str(exc) if entry.get("complete") else None,
+                             "num_scans": int(entry.get("num_scans", 0)),
+                             "missing_frames": entry.get("missing_frames", []), "has_gt": bool(entry.get("has_gt")),
+                             "mean_points": 0.0, "bytes_uncompressed": 0, "bytes_stored": 0})
+                continue
             raw_total += raw
             stored_total += stored
-            nvalid = s.num_points
-            ok = s.array("scan_ok")
             seqs.append(
                 {
                     "name": name,
                     "complete": s.complete,
+                    "damaged": None,
                     "num_scans": s.num_scans,
                     "missing_frames": s.entry.get("missing_frames", []),
                     "has_gt": s.has_gt,
@@ -233,25 +463,17 @@ class PoseStore:
                 raise IntegrityError(
                     f"sequence {name} is marked complete but shards {np.flatnonzero(done == 0).tolist()} are unwritten"
                 )
-            sums = np.asarray(g["checksums"][:])
-            counts = s.num_points
+            s.array("checksums")  # the checksums and metadata against the content fingerprint
             S = int(g.attrs["scans_per_shard"])
             for start in range(0, s.num_scans, S):
-                block = np.asarray(g["points"][start : start + S])
-                for j in range(len(block)):
-                    i = start + j
-                    if not np.array_equal(scan_checksum(block[j], counts[i]), sums[i]):
-                        raise IntegrityError(
-                            f"{self.location}/{name}/points: scan {i} (frame {int(g['frame_ids'][i])}) "
-                            "does not match its checksum; the store is damaged, re-run preprocess with --overwrite"
-                        )
+                try:
+                    block = np.asarray(s._points[start : start + S])
+                except Exception:  # a chunk that does not decode: read them one by one to name it
+                    block = None
+                for i in range(start, min(start + S, s.num_scans)):
+                    row = block[i - start] if block is not None else s.read_row(i, advise_check=False)
+                    s.check_scan(i, row, advise_check=False)
                     if progress is not None:
                         progress(1)
-            meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
-            if content_fingerprint(sums, meta) != s.entry.get("content_fingerprint"):
-                raise IntegrityError(
-                    f"{self.location}/{name}: content fingerprint does not match the recorded "
-                    f"{s.entry.get('content_fingerprint')}; the store is damaged, re-run preprocess with --overwrite"
-                )
             checked[name] = s.num_scans
         return checked

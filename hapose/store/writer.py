@@ -9,7 +9,10 @@ resumes from the shards that were not finished.
 
 from __future__ import annotations
 
+import json
 import logging
+import re
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,7 +24,8 @@ from hapose.errors import StoreError, StoreMismatchError
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import ScanResult
 from hapose.preprocess.steps import CHANNELS
-from hapose.store.location import local_path, open_zarr_store
+from hapose.store.location import list_location, local_path, make_folder, open_zarr_store, os_error_line, url_filesystem
+from hapose.store.lock import LOCK_NAME, StoreLock
 from hapose.store.schema import (
     FORMAT_NAME,
     META_ARRAYS,
@@ -74,51 +78,175 @@ def _compressors(config: PreprocessConfig):
     return [BloscCodec(cname=cname, clevel=min(layout.level, 9), shuffle="shuffle")]
 
 
+#: What hapose leaves in a store's folder beside its own files: zarr's temporary writes
+#: ("zarr.<uuid4 hex>.partial") and the moved-aside lock of a release.
+_LEFTOVER = re.compile(r"(\.[0-9a-f]{32}\.partial|^\.hapose-lock\.[0-9a-f]{32}\.old)$")
+
+
+def _is_leftover(name: str) -> bool:
+    return name == LOCK_NAME or bool(_LEFTOVER.search(name))
+
+
+def _listing(names: list[str], limit: int = 3) -> str:
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _sync(coro):
+    from zarr.core.sync import sync
+
+    return sync(coro)
+
+
 class StoreWriter:
-    """Opens (or creates) a store for one preprocessing config and writes sequences into it."""
+    """Opens (or creates) a store for one preprocessing config and writes sequences into it.
 
-    def __init__(self, location: str | Path, config: PreprocessConfig, *, overwrite: bool = False):
-        import zarr
+    It writes only into a new or empty folder or into a hapose store, and holds the store's write
+    lock (:class:`hapose.store.lock.StoreLock`) from the start until :meth:`close` (or the end of a
+    ``with`` block): one writer per store. ``overwrite`` replaces a hapose store of another config
+    by deleting only what a hapose store contains (its root ``zarr.json``, its sequence groups and
+    zarr's partial files); anything else in the folder is kept.
 
+    Raises:
+        StoreError: the location is not empty and not a hapose store, or cannot be created.
+        StoreLockedError: another live process is writing the store.
+        StoreMismatchError: a store of another schema or config, without ``overwrite``.
+    """
+
+    def __init__(self, location: str | Path, config: PreprocessConfig, *, overwrite: bool = False,
+                 storage_options: dict | None = None):
         self.location = str(location)
         self.config = config
         self.fingerprint = config_fingerprint(config)
-        store = open_zarr_store(self.location)
-        path = local_path(self.location)
-        if path is not None and path.exists() and not path.is_dir():
-            raise StoreError(f"{path} is a file; a store is a directory")
         self.overwrite = overwrite
+        self.storage_options = storage_options
+        self._lock = StoreLock(self.location, storage_options=storage_options)
+        if self._classify() == "new":
+            make_folder(self.location, storage_options)
+        self._lock.acquire()
+        # A writer dropped without close() (or an interpreter exiting) still gives its lock back.
+        self._release = weakref.finalize(self, self._lock.release)
         try:
-            self._open_existing(store)
-        except StoreError:
-            if not overwrite:
-                raise
-            # Another config (or schema, or not a store at all): the store is replaced whole. A
-            # store of this config is kept, and only the sequences written again are rebuilt.
-            self.root = zarr.open_group(store, mode="w")
-            self._init_attrs()
+            kind = self._classify()  # again, now that no other writer can change it
+            store = open_zarr_store(self.location, storage_options=storage_options)
+            if kind == "new":
+                self._create_root(store)
+                return
+            try:
+                self._open_existing(store)
+            except StoreMismatchError:
+                if not overwrite:
+                    raise
+                # Another config (or schema): the store is replaced, and only its own parts are deleted.
+                self._replace(store)
+        except BaseException:
+            self.close()
+            raise
 
-    def _open_existing(self, store) -> None:
-        """Open (or start) a store of this schema and config.
+    def close(self) -> None:
+        """Release the store's write lock."""
+        self._release()
+
+    def __enter__(self) -> StoreWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- what is at the location ------------------------------------------------------------------
+
+    def _read_key(self, key: str) -> bytes | None:
+        path = local_path(self.location)
+        try:
+            if path is not None:
+                return (path / key).read_bytes()
+            fs, root = url_filesystem(self.location, self.storage_options)
+            return fs.cat_file(root.rstrip("/") + "/" + key)
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+            return None
+        except OSError as exc:
+            line = os_error_line(f"{self.location}/{key}", exc, "read")
+            raise StoreError(f"{line}; choose another location") from None
+
+    def _node(self, prefix: str = "") -> dict | None:
+        """The zarr metadata at ``prefix`` (``""``: the root) as a dict; None when absent or not JSON."""
+        raw = self._read_key(f"{prefix}/zarr.json" if prefix else "zarr.json")
+        if raw is None:
+            return None
+        try:
+            node = json.loads(raw)
+        except ValueError:
+            return {}
+        return node if isinstance(node, dict) else {}
+
+    def _is_sequence_group(self, name: str) -> bool:
+        """Whether ``name`` is a sequence group hapose wrote (its zarr.json carries hapose's attributes)."""
+        node = self._node(name)
+        attrs = (node or {}).get("attributes") or {}
+        return (node or {}).get("node_type") == "group" and {"num_scans", "scans_per_shard", "max_points"} <= set(attrs)
+
+    def _classify(self) -> str:
+        """``"new"`` (missing, or empty but for hapose's leftovers) or ``"hapose"`` (a hapose store).
 
         Raises:
-            StoreError: foreign content; StoreMismatchError: another schema or config.
+            StoreError: anything else: a file, an unreadable path, a foreign folder or zarr node.
+        """
+        names = list_location(self.location, self.storage_options)
+        if names is None:
+            return "new"
+        foreign = [n for n in names if not _is_leftover(n)]
+        if not foreign:
+            return "new"
+        if "zarr.json" not in names:
+            raise StoreError(
+                f"{self.location} is a folder that is not a hapose store (it holds {_listing(foreign)}); "
+                "choose a new or empty folder"
+            )
+        node = self._node()
+        if (node.get("attributes") or {}).get("hapose", {}).get("format") == FORMAT_NAME:
+            return "hapose"
+        if node.get("node_type") in ("group", "array"):
+            kind = node["node_type"]
+            raise StoreError(f"{self.location} is a zarr {kind} but not a hapose store; choose another path")
+        raise StoreError(f"{self.location} holds a zarr.json that is not a hapose store's; choose another path")
+
+    # --- creating, opening, replacing -------------------------------------------------------------
+
+    def _root_attrs(self) -> dict:
+        return {
+            "hapose": {
+                "format": FORMAT_NAME,
+                "schema_version": SCHEMA_VERSION,
+                "hapose_version": hapose.__version__,
+            },
+            "channels": list(CHANNELS),
+            "preprocess_config": self.config.model_dump(mode="json"),
+            "config_fingerprint": self.fingerprint,
+            "sequences": {},
+        }
+
+    def _create_root(self, store) -> None:
+        import zarr
+
+        # The attributes go with the root's zarr.json: no moment where it exists without them.
+        self.root = zarr.create_group(store, attributes=self._root_attrs())
+
+    def _open_existing(self, store) -> None:
+        """Open a hapose store of this schema and config.
+
+        Raises:
+            StoreError: it cannot be opened; StoreMismatchError: another schema or config.
         """
         import zarr
 
         try:
-            self.root = zarr.open_group(store, mode="a")
-        except Exception as exc:  # zarr raises several types for foreign content
-            raise StoreError(f"{self.location} exists but is not a zarr store ({exc}); choose another path") from None
+            self.root = zarr.open_group(store, mode="r+")
+        except Exception as exc:  # zarr raises several types for damaged metadata
+            raise StoreError(
+                f"{self.location} cannot be opened as a hapose store ({exc}); choose another path"
+            ) from None
         attrs = dict(self.root.attrs)
-        if not attrs:
-            if any(True for _ in self.root.keys()):
-                raise StoreError(f"{self.location} holds a zarr group that is not a hapose store; choose another path")
-            self._init_attrs()
-            return
         meta = attrs.get("hapose", {})
-        if meta.get("format") != FORMAT_NAME:
-            raise StoreError(f"{self.location} is a zarr group but not a hapose store; choose another path")
         if meta.get("schema_version") != SCHEMA_VERSION:
             raise StoreMismatchError(
                 f"{self.location} has store schema {meta.get('schema_version')}, this hapose writes "
@@ -132,29 +260,31 @@ class StoreWriter:
             )
         self._remove_partial_files()
 
-    def _init_attrs(self) -> None:
-        self.root.attrs.update(
-            {
-                "hapose": {
-                    "format": FORMAT_NAME,
-                    "schema_version": SCHEMA_VERSION,
-                    "hapose_version": hapose.__version__,
-                },
-                "channels": list(CHANNELS),
-                "preprocess_config": self.config.model_dump(mode="json"),
-                "config_fingerprint": self.fingerprint,
-                "sequences": {},
-            }
-        )
+    def _hapose_children(self) -> list[str]:
+        """The sequence groups of the store: those its attributes record and those hapose wrote."""
+        recorded = set(dict(self.root.attrs).get("sequences", {}))
+        names = list_location(self.location, self.storage_options) or []
+        return [n for n in names if not _is_leftover(n) and (n in recorded or self._is_sequence_group(n))]
+
+    def _replace(self, store) -> None:
+        """Empty a hapose store of another config of its own parts and start it anew."""
+        self._remove_partial_files()
+        for name in self._hapose_children():
+            del self.root[name]
+        _sync(store.delete("zarr.json"))
+        self._create_root(store)
 
     def _remove_partial_files(self) -> None:
         # zarr's LocalStore writes through "<key>.<uuid>.partial" files and renames them; a killed
         # writer leaves them behind. They are never read, but they would make two stores of the same
-        # content differ on disk.
+        # content differ on disk. Only the store's root and its sequence groups are searched.
         path = local_path(self.location)
         if path is None:
             return
-        for leftover in path.rglob("*.partial"):
+        leftovers = [p for p in path.glob("*.partial") if _is_leftover(p.name)]
+        for name in self._hapose_children():  # everything in a sequence group is hapose's
+            leftovers += list((path / name).rglob("*.partial"))
+        for leftover in leftovers:
             leftover.unlink(missing_ok=True)
 
     @property
@@ -210,6 +340,13 @@ class StoreWriter:
         P = self.config.padding.max_points
         C = len(CHANNELS)
         S = self.config.store.scans_per_shard
+        if (meta.name not in self.sequences and meta.name in (list_location(self.location, self.storage_options) or [])
+                and not self._is_sequence_group(meta.name)):
+            # Something of the same name that hapose did not write: never replaced.
+            raise StoreError(
+                f"{self.location}/{meta.name} is not a sequence group hapose wrote; move it out of the store "
+                "or write to another store"
+            )
         g = self.root.create_group(meta.name, overwrite=True)
         g.attrs.update(
             {"channels": list(CHANNELS), "num_scans": F, "max_points": P, "scans_per_shard": S}

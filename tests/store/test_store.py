@@ -14,6 +14,12 @@ from hapose.preprocess import PreprocessConfig, ScanResult
 from hapose.store import PoseStore, SequenceMeta, StoreWriter, write_shard
 from hapose.store.schema import num_shards, shard_bounds
 
+#: What a damaged sequence's error says to do, for a store of a config that is no preset.
+REBUILD = (
+    "rebuild it with 'hapose preprocess KITTI_ROOT {store} --sequences {seq} --overwrite --config CONFIG', CONFIG "
+    "holding the store's preprocess_config ('hapose inspect {store} --json' shows it)"
+)
+
 
 def tiny_config(P=16, S=3, codec="zstd") -> PreprocessConfig:
     return PreprocessConfig.model_validate(
@@ -149,6 +155,7 @@ def test_complete_sequence_is_skipped_and_partial_resumes(tmp_path):
     assert w.plan_sequence(m) == [0, 1, 2, 3]
     rng = np.random.default_rng(0)
     write_shard(str(tmp_path), "00", 2, 2, 7, [fake_result(rng, 16, 3), fake_result(rng, 16, 4)])
+    w.close()  # its lock released, as at the end of an interrupted run
     # A new writer, as after an interruption: only the unfinished shards are left.
     w2 = StoreWriter(tmp_path, cfg)
     assert w2.plan_sequence(m) == [0, 1, 3]
@@ -162,6 +169,7 @@ def test_complete_sequence_is_skipped_and_partial_resumes(tmp_path):
         a, b = shard_bounds(k, 7, 2)
         write_shard(str(tmp_path), "00", k, 2, 7, [fake_result(rng, 16, 2) for _ in range(a, b)])
     w2.finish_sequence("00")
+    w2.close()
     assert StoreWriter(tmp_path, cfg).plan_sequence(m) == []
 
 
@@ -181,8 +189,8 @@ def test_verify_detects_a_changed_scan(tmp_path):
     with pytest.raises(IntegrityError) as exc:
         PoseStore(tmp_path).verify()
     assert str(exc.value) == (
-        f"{tmp_path}/00/points: scan 4 (frame 104) does not match its checksum; the store is damaged, "
-        "re-run preprocess with --overwrite"
+        f"{tmp_path}: scan 4 (frame 104) of sequence 00 does not match its checksum (chunk 00/points/c/1/0/0 is "
+        f"damaged); {REBUILD.format(store=tmp_path, seq='00')}"
     )
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapose.errors import StoreError
+from hapose.errors import HaposeError, StoreError
 from hapose.geometry import relative_to_first
 from hapose.model.config import ModelConfig
 from hapose.model.sampling import SampledScans, ScanSampler
@@ -116,7 +116,17 @@ class WindowDataset:
         starts = self._starts[(name, stride)]
         return WindowSpec(name, int(starts[rng.integers(len(starts))]), stride, self.window)
 
-    def __getitem__(self, index: int) -> dict:
+    def __getitem__(self, index: int) -> dict | WorkerFailure:
+        try:
+            return self._item(index)
+        except HaposeError as exc:
+            from torch.utils.data import get_worker_info
+
+            if get_worker_info() is None:
+                raise
+            return WorkerFailure(exc)
+
+    def _item(self, index: int) -> dict:
         rng = np.random.default_rng([self.seed, int(index)])
         spec = self.spec(index, rng)
         seq = self._sequence(spec.sequence)
@@ -128,10 +138,33 @@ class WindowDataset:
                 "start": spec.start, "stride": spec.stride}
 
 
-def collate(items: list[dict]) -> dict:
+class WorkerFailure:
+    """A :class:`~hapose.errors.HaposeError` (a damaged scan, say) raised while a DataLoader worker
+    built an item, carried to the main process as data: torch re-raises a worker's exception with
+    the worker's traceback folded into its message, which would no longer be the one line."""
+
+    def __init__(self, error: HaposeError):
+        self.error = error
+
+
+def raise_worker_failures(loader):
+    """The batches of ``loader``, raising in this process the error a worker carried as a
+    :class:`WorkerFailure`."""
+    for batch in loader:
+        if isinstance(batch, WorkerFailure):
+            raise batch.error
+        yield batch
+
+
+def collate(items: list[dict]) -> dict | WorkerFailure:
     """Items of :class:`WindowDataset` -> a batch: ``scans`` (:class:`SampledScans` of torch
-    tensors ``(B, W, ...)``), ``poses`` ``(B, W, 4, 4)``, lists of the rest."""
+    tensors ``(B, W, ...)``), ``poses`` ``(B, W, 4, 4)``, lists of the rest (the first
+    :class:`WorkerFailure` instead, when an item is one)."""
     import torch
+
+    failure = next((it for it in items if isinstance(it, WorkerFailure)), None)
+    if failure is not None:
+        return failure
 
     return {
         "scans": SampledScans.stack([it["scans"] for it in items]).map(torch.from_numpy),

@@ -108,7 +108,7 @@ def run_train(
     from torch.utils.data import DataLoader
 
     from hapose.model import HAPoseNet, read_checkpoint, resolve_device
-    from hapose.pipelines.train.data import WindowDataset, collate
+    from hapose.pipelines.train.data import WindowDataset, collate, raise_worker_failures
     from hapose.pipelines.train.hooks import (
         CheckpointHook,
         EMAHook,
@@ -187,7 +187,7 @@ def run_train(
             hooks.append(validation)
         record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint}
         hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps))
-        trainer = Trainer(model, opt, sched, loader, loss=tcfg.loss, device=device, amp=tcfg.amp,
+        trainer = Trainer(model, opt, sched, raise_worker_failures(loader), loss=tcfg.loss, device=device, amp=tcfg.amp,
                           grad_clip=tcfg.grad_clip, hooks=hooks)
         if start_state is not None:
             trainer.load_state_dict(start_state)
