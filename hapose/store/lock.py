@@ -24,8 +24,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from hapose.errors import StoreLockedError
-from hapose.store.location import local_path, url_filesystem
+from hapose.errors import StoreError, StoreLockedError
+from hapose.store.location import local_path, os_error_line, url_filesystem
 
 logger = logging.getLogger(__name__)
 
@@ -114,6 +114,8 @@ class StoreLock:
                 fd = os.open(self._path / LOCK_NAME, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
                 return False
+            except OSError as exc:  # a read-only store, permissions: before anything else is written
+                raise StoreError(f"{os_error_line(self._path, exc, 'written')}; choose a writable location") from None
             try:
                 os.write(fd, data)
                 os.fsync(fd)

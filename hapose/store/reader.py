@@ -35,7 +35,6 @@ def rebuild_advice(location: str, name: str, attrs: dict) -> str:
     """What to run to rebuild sequence ``name`` of a store: preprocess it again with the store's
     config (named by preset when one matches), ``--overwrite`` replacing only that sequence."""
     from hapose.config import PRESET_DIR, config_fingerprint
-    from hapose.errors import HaposeError
     from hapose.preprocess.config import load_preprocess_config
 
     for preset in sorted(PRESET_DIR.glob("*.yaml")):
@@ -113,7 +112,7 @@ class StoredSequence:
                     arr.get_block_selection(coords)
                 except Exception as chunk_exc:
                     raise IntegrityError(
-                        f"{self.location}: {self.name}/{name}/{key} of sequence {self.name} is damaged "
+                        f"{self.location}: chunk {self.name}/{name}/{key} of sequence {self.name} is damaged "
                         f"({_reason(chunk_exc)}); {self.advice()}"
                     ) from None
             raise IntegrityError(

@@ -48,7 +48,7 @@ def scan_checksum(points: np.ndarray, num_points: int) -> np.ndarray:
     Returns:
         ``(32,)`` uint8 digest.
     """
-    h = hashlib.sha256(np.ascontiguousarray(points, dtype="<f4").tobytes())
+    h = hashlib.sha256(np.ascontiguousarray(points, dtype="<f4"))  # hashed in place, not copied to bytes
     h.update(np.int32(num_points).astype("<i4").tobytes())
     return np.frombuffer(h.digest(), dtype=np.uint8).copy()
 

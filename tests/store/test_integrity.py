@@ -133,6 +133,16 @@ def test_flipped_bytes_in_a_chunk_are_damage(store):
     )
 
 
+def test_an_undecodable_count_chunk_is_named(store):
+    flip_byte(store / "00" / "num_points" / "c" / "2", 0)  # zstd's magic number
+    with pytest.raises(IntegrityError) as exc:
+        PoseStore(store).sequence("00").scan(0)
+    assert str(exc.value) == (
+        f"{store}: chunk 00/num_points/c/2 of sequence 00 is damaged (RuntimeError: Zstd decompression error: "
+        f"invalid input data); {advice(store)}"
+    )
+
+
 def test_changed_values_are_damage(store):
     arr = zarr.open_group(str(store), mode="r+")["00"]["points"]
     arr[6, 0, 0] = arr[6, 0, 0] + 1.0

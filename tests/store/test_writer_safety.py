@@ -165,6 +165,23 @@ def test_permission_and_read_only_errors_say_so(tmp_path, monkeypatch):
     assert str(exc.value) == (
         f"{tmp_path / 'new.zarr'} cannot be created (the file system is read-only); choose a writable location"
     )
+    monkeypatch.undo()
+
+    store = tmp_path / "s.zarr"
+    write_sequence(store, cfg())
+    before = snapshot(store)
+    real_open = os.open
+
+    def read_only_open(path, flags, *args):
+        if flags & os.O_CREAT:
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(os, "open", read_only_open)  # a store on a read-only mount: its lock is the first write
+    with pytest.raises(StoreError) as exc:
+        StoreWriter(store, cfg())
+    assert str(exc.value) == f"{store} cannot be written (the file system is read-only); choose a writable location"
+    assert snapshot(store) == before
 
 
 def test_unknown_url_protocol(tmp_path):
