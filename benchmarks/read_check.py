@@ -1,8 +1,10 @@
 """What checking every scan against its stored checksum on read costs, side by side with reading
 unchecked.
 
-Stores of the real KITTI sample are built (one per ``--configs`` preset, in a subprocess) unless
-``--store`` names them. Then, each figure a median over ``--repeats`` runs that alternate checked
+Stores of the real KITTI sample are built (one per ``--configs`` preset, in a subprocess), and two
+of a simulated drive of ``--sim-frames`` scans (the sample's sequences of 10 scans are too short to
+time prediction per window: starting its DataLoader workers dominates), unless ``--store`` names
+them. Then, each figure a median over ``--repeats`` runs that alternate checked
 and unchecked (``StoredSequence.scan(check=False)``):
 
 1. reading + sampling every scan of a store (the ``--model`` preset's sampler), per scan, from a
@@ -34,8 +36,27 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def build_store(kitti: str, config: str, sequences: str, work: Path) -> str:
-    store = work / f"{config}.zarr"
+def simulated_stores(work: Path, frames: int, seed: int) -> list[str]:
+    """A simulated drive (seq 20) preprocessed with the ``sim`` preset and with the same preset
+    padded to the ``paper`` preset's P_max of 80,000 rows (its scans hold fewer points: the rows
+    to check are the paper preset's, the rows to decode mostly zeros, so the check weighs most)."""
+    import yaml
+
+    from hapose.config import PRESET_DIR
+
+    kitti = work / "sim"
+    if not (kitti / "sequences" / "20").is_dir():
+        subprocess.run([sys.executable, "-m", "hapose.cli.app", "simulate", str(kitti), "--sequences", "20",
+                        "--frames", str(frames), "--seed", str(seed), "--quiet"], check=True, stdout=subprocess.DEVNULL)
+    padded = yaml.safe_load((PRESET_DIR / "sim.yaml").read_text())
+    padded["preprocess"]["padding"]["max_points"] = 80_000
+    (work / "sim-p80000.yaml").write_text(yaml.safe_dump(padded))
+    return [build_store(str(kitti), "sim", "20", work),
+            build_store(str(kitti), str(work / "sim-p80000.yaml"), "20", work, name="sim-p80000")]
+
+
+def build_store(kitti: str, config: str, sequences: str, work: Path, name: str | None = None) -> str:
+    store = work / f"{name or config}.zarr"
     if not (store / "zarr.json").is_file():
         # In a process of its own, so this one is not left busy (see benchmarks/train.py).
         subprocess.run([sys.executable, "-m", "hapose.cli.app", "preprocess", kitti, str(store), "--config", config,
@@ -139,6 +160,7 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=["fast", "paper"], help="preprocessing presets of the stores")
     ap.add_argument("--store", nargs="+", help="existing stores instead of --configs")
     ap.add_argument("--sequences", default="00,03,05,07")
+    ap.add_argument("--sim-frames", type=int, default=300, help="frames of the simulated drive (0: none)")
     ap.add_argument("--model", default="cpu", help="training preset whose sampler, network and window are used")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=12)
@@ -156,6 +178,8 @@ def main() -> None:
     work = args.work or Path(tempfile.mkdtemp(prefix="hapose-bench-read-check-"))
     work.mkdir(parents=True, exist_ok=True)
     stores = args.store or [build_store(args.kitti, c, args.sequences, work) for c in args.configs]
+    if args.sim_frames and not args.store:
+        stores += simulated_stores(work, args.sim_frames, seed=7)
     run_cfg = load_run_config(args.model)
     sampler = ScanSampler(run_cfg.model)
     W = run_cfg.model.window
@@ -197,13 +221,13 @@ def main() -> None:
 
     print(f"checksum on read, medians of {args.repeats} runs (train and predict: {max(3, args.repeats // 2)}), "
           f"model preset {args.model} (W = {W})")
-    print(f"  {'P_max':>6} {'read+sample ms/scan':>24} {'check alone':>19} {'train s/window':>24} "
+    print(f"  {'store':<11}{'P_max':>6} {'read+sample ms/scan':>24} {'check alone':>19} {'train s/window':>24} "
           f"{'predict s/window':>26}")
-    print(f"  {'':>6} {'checked':>9}{'plain':>8}{'+%':>7} {'ms/scan':>9}{'ms/seq':>9}  {'checked':>8}{'plain':>8}"
-          f"{'share':>8}  {'checked':>8}{'plain':>8}{'share':>8}")
+    print(f"  {'':<11}{'':>6} {'checked':>9}{'plain':>8}{'+%':>7} {'ms/scan':>9}{'ms/seq':>9}  "
+          f"{'checked':>8}{'plain':>8}{'share':>8}  {'checked':>8}{'plain':>8}{'share':>8}")
     for r in results:
         rd, tr, pr = r["read_ms_per_scan"], r["train_s_per_window"], r["predict_s_per_window"]
-        print(f"  {r['max_points']:>6} {rd['checked']:>9.2f}{rd['unchecked']:>8.2f}"
+        print(f"  {Path(r['store']).stem:<11}{r['max_points']:>6} {rd['checked']:>9.2f}{rd['unchecked']:>8.2f}"
               f"{100 * (rd['checked'] / rd['unchecked'] - 1):>6.1f}% {r['check_ms_per_scan']:>9.3f}"
               f"{r['fingerprint_ms_per_sequence']:>9.2f}  {tr['checked']:>8.3f}{tr['unchecked']:>8.3f}"
               f"{100 * r['train_check_share']:>7.2f}%  {pr['checked']:>8.4f}{pr['unchecked']:>8.4f}"

@@ -202,7 +202,7 @@ class StoreWriter:
                 f"{self.location} is a folder that is not a hapose store (it holds {_listing(foreign)}); "
                 "choose a new or empty folder"
             )
-        node = self._node()
+        node = self._node() or {}  # a zarr.json that is a folder, say
         if (node.get("attributes") or {}).get("hapose", {}).get("format") == FORMAT_NAME:
             return "hapose"
         if node.get("node_type") in ("group", "array"):
