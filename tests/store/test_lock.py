@@ -144,3 +144,15 @@ def test_a_folder_holding_only_a_lock_is_a_locked_empty_store(tmp_path):
         with pytest.raises(StoreLockedError) as exc:
             StoreWriter(tmp_path / "s.zarr", cfg())
         assert str(exc.value) == held_line(tmp_path / "s.zarr", lock.record)
+
+
+def test_preprocess_releases_the_lock_on_ctrl_c(tiny_kitti, tmp_path, monkeypatch):
+    import hapose.pipelines.preprocess as pipeline
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline, "_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.run_preprocess(tiny_kitti, tmp_path / "s.zarr", config=cfg(), progress=False)
+    assert sorted(p.name for p in (tmp_path / "s.zarr").iterdir()) == ["zarr.json"]
