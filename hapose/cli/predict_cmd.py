@@ -29,6 +29,9 @@ def predict(
         "--allow-config-mismatch",
         help="Predict on a store preprocessed otherwise than the checkpoint's training store (a warning).",
     ),
+    skip_bad_scans: bool = typer.Option(
+        False, "--skip-bad-scans", help="Leave damaged scans out (interpolated, listed in run.json) instead of failing."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
@@ -46,6 +49,7 @@ def predict(
         config=config,
         progress=not quiet,
         allow_config_mismatch=allow_config_mismatch,
+        skip_bad_scans=skip_bad_scans,
     )
     for name, info in report.sequences.items():
         typer.echo(
