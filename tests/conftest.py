@@ -6,8 +6,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
+from drives import write_kitti_tree
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -34,46 +34,6 @@ def kitti_bad() -> Path:
     if not (KITTI_BAD / "corrupt_scan").is_dir():
         pytest.skip(f"broken KITTI inputs not found at {KITTI_BAD} (set HAPOSE_KITTI_BAD)")
     return KITTI_BAD
-
-
-TR = np.array(
-    [
-        [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
-        [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
-        [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
-    ]
-)
-
-
-def write_kitti_tree(
-    root: Path,
-    seq: str = "00",
-    num_scans: int = 3,
-    points_per_scan: int = 500,
-    with_gt: bool = True,
-    seed: int = 0,
-) -> Path:
-    """Write a tiny, valid KITTI odometry tree of random scans; returns the root."""
-    rng = np.random.default_rng(seed)
-    seq_dir = root / "sequences" / seq
-    (seq_dir / "velodyne").mkdir(parents=True, exist_ok=True)
-    for i in range(num_scans):
-        pts = rng.uniform([-20, -20, -2, 0], [20, 20, 3, 1], size=(points_per_scan, 4)).astype(np.float32)
-        pts.tofile(seq_dir / "velodyne" / f"{i:06d}.bin")
-    P = "7.188560e+02 0.0 6.071928e+02 0.0 0.0 7.188560e+02 1.852157e+02 0.0 0.0 0.0 1.0 0.0"
-    lines = [f"P{k}: {P}" for k in range(4)] + ["Tr: " + " ".join(f"{v:.12e}" for v in TR.ravel())]
-    (seq_dir / "calib.txt").write_text("\n".join(lines) + "\n")
-    (seq_dir / "times.txt").write_text("".join(f"{0.1 * i:.6e}\n" for i in range(num_scans)))
-    if with_gt:
-        (root / "poses").mkdir(exist_ok=True)
-        rows = []
-        for i in range(num_scans):
-            T = np.eye(4)[:3]
-            T = T.copy()
-            T[2, 3] = 0.8 * i  # camera z is forward
-            rows.append(" ".join(f"{v:.9e}" for v in T.ravel()))
-        (root / "poses" / f"{seq}.txt").write_text("\n".join(rows) + "\n")
-    return root
 
 
 @pytest.fixture

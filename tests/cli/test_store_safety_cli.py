@@ -39,7 +39,7 @@ def rebuild(store, seq: str) -> str:
 @pytest.fixture(scope="module")
 def tiny_drive(tmp_path_factory) -> Path:
     """A tiny synthetic KITTI tree (seq 00, 6 scans)."""
-    from conftest import write_kitti_tree
+    from drives import write_kitti_tree
 
     return write_kitti_tree(tmp_path_factory.mktemp("tiny") / "kitti", num_scans=6, points_per_scan=2000)
 
