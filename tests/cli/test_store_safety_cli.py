@@ -39,9 +39,13 @@ def rebuild(store, seq: str) -> str:
 @pytest.fixture(scope="module")
 def tiny_drive(tmp_path_factory) -> Path:
     """A tiny synthetic KITTI tree (seq 00, 6 scans)."""
-    from conftest import write_kitti_tree
+    import importlib.util
 
-    return write_kitti_tree(tmp_path_factory.mktemp("tiny") / "kitti", num_scans=6, points_per_scan=2000)
+    # tests/conftest.py by path: "conftest" alone may name another folder's conftest module.
+    spec = importlib.util.spec_from_file_location("hapose_tests_conftest", REPO / "tests" / "conftest.py")
+    conftest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(conftest)
+    return conftest.write_kitti_tree(tmp_path_factory.mktemp("tiny") / "kitti", num_scans=6, points_per_scan=2000)
 
 
 @pytest.fixture(scope="module")
