@@ -52,14 +52,9 @@ def open_zarr_store(location: str | Path, *, read_only: bool = False, storage_op
     if path is not None:
         # file:// URLs too: zarr's LocalStore writes atomically (temp file + rename).
         return LocalStore(path, read_only=read_only)
-    try:
-        return FsspecStore.from_url(str(location), storage_options=storage_options, read_only=read_only)
-    except ImportError as exc:
-        raise _protocol_error(str(location), exc) from None
-    except ValueError as exc:
-        if "Protocol not known" not in str(exc):
-            raise
-        raise _protocol_error(str(location), exc) from None
+    return _by_protocol(
+        location, lambda: FsspecStore.from_url(str(location), storage_options=storage_options, read_only=read_only)
+    )
 
 
 def url_filesystem(location: str, storage_options: dict[str, Any] | None = None):
@@ -70,8 +65,14 @@ def url_filesystem(location: str, storage_options: dict[str, Any] | None = None)
     """
     import fsspec
 
+    return _by_protocol(location, lambda: fsspec.core.url_to_fs(str(location), **(storage_options or {})))
+
+
+def _by_protocol(location: str, open_url):
+    """``open_url()``, with fsspec's errors for an unknown protocol, or one whose package is not
+    installed, as one :class:`StoreError` line (:func:`_protocol_error`)."""
     try:
-        return fsspec.core.url_to_fs(str(location), **(storage_options or {}))
+        return open_url()
     except ImportError as exc:
         raise _protocol_error(str(location), exc) from None
     except ValueError as exc:
