@@ -66,3 +66,21 @@ def write_kitti_tree(
             rows.append(" ".join(f"{v:.9e}" for v in T.ravel()))
         (root / "poses" / f"{seq}.txt").write_text("\n".join(rows) + "\n")
     return root
+
+
+#: A tiny network's model section over the cpu preset: 32 points, one EdgeConv layer, attention
+#: of width 16 (the preset's extensions stay on).
+TINY_MODEL = {"sampling": {"num_points": 32},
+              "encoder": {"k": 6, "normal_lift": [8, 8], "channels": [16], "embed_dim": 16},
+              "attention": {"point_layers": 1, "point_ff": 32, "scan_layers": 1, "scan_ff": 32},
+              "decoder": {"hidden": [16, 16]}}
+
+
+def train_tiny_checkpoint(store: Path, run_dir: Path, window: int) -> Path:
+    """Train :data:`TINY_MODEL` (windows of ``window``) for 2 steps on ``store``; its last.pt."""
+    from hapose.pipelines.train import load_run_config, run_train
+
+    train = {"steps": 2, "batch_size": 2, "num_workers": 0}
+    cfg = load_run_config("cpu", overrides={"model": {**TINY_MODEL, "window": window}, "train": train})
+    run_train(store, run_dir, cfg, progress=False)
+    return run_dir / "checkpoints" / "last.pt"

@@ -14,16 +14,9 @@ from hapose.trajectories import read_kitti_poses
 
 @pytest.fixture(scope="module")
 def tiny_checkpoint(sample_store, tmp_path_factory):
-    from hapose.pipelines.train import load_run_config, run_train
+    from drives import train_tiny_checkpoint
 
-    model = {"window": 4, "sampling": {"num_points": 32},
-             "encoder": {"k": 6, "normal_lift": [8, 8], "channels": [16], "embed_dim": 16},
-             "attention": {"point_layers": 1, "point_ff": 32, "scan_layers": 1, "scan_ff": 32},
-             "decoder": {"hidden": [16, 16]}}
-    cfg = load_run_config("cpu", overrides={"model": model, "train": {"steps": 2, "batch_size": 2, "num_workers": 0}})
-    run = tmp_path_factory.mktemp("run")
-    run_train(sample_store, run, cfg, progress=False)
-    return run / "checkpoints" / "last.pt"
+    return train_tiny_checkpoint(sample_store, tmp_path_factory.mktemp("run"), window=4)
 
 
 @pytest.mark.kitti
