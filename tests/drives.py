@@ -84,3 +84,11 @@ def train_tiny_checkpoint(store: Path, run_dir: Path, window: int) -> Path:
     cfg = load_run_config("cpu", overrides={"model": {**TINY_MODEL, "window": window}, "train": train})
     run_train(store, run_dir, cfg, progress=False)
     return run_dir / "checkpoints" / "last.pt"
+
+
+def tiny_run_yaml(**train) -> str:
+    """A ``--config`` file's text: :data:`TINY_MODEL` on windows of 4 and these ``train`` options
+    (the ``train`` section last, so a test may append more of its lines)."""
+    import yaml
+
+    return yaml.safe_dump({"model": {**TINY_MODEL, "window": 4}, "train": train}, sort_keys=False)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from drives import tiny_run_yaml
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
@@ -19,28 +20,8 @@ from hapose.trajectories import read_kitti_poses
 runner = CliRunner()
 pytestmark = pytest.mark.kitti
 
-TINY = """model:
-  window: 4
-  sampling:
-    num_points: 32
-  encoder:
-    k: 6
-    normal_lift: [8, 8]
-    channels: [16]
-    embed_dim: 16
-  attention:
-    point_layers: 1
-    point_ff: 32
-    scan_layers: 1
-    scan_ff: 32
-  decoder:
-    hidden: [16, 16]
-train:
-  batch_size: 2
-  num_workers: {workers}
-  train_sequences: ["03"]
-  log_every: 1
-"""
+def tiny_yaml(workers: int) -> str:
+    return tiny_run_yaml(batch_size=2, num_workers=workers, train_sequences=["03"], log_every=1)
 
 
 def invoke(*args):
@@ -58,7 +39,7 @@ def missing_line(store: Path, seq: str, scan: int, shard: int) -> str:
 @pytest.fixture(scope="module")
 def checkpoint(sample_store, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("ckpt")
-    (root / "tiny.yaml").write_text(TINY.format(workers=0))
+    (root / "tiny.yaml").write_text(tiny_yaml(0))
     r = invoke("train", sample_store, root / "run", "--config", root / "tiny.yaml", "--steps", 2, "--quiet")
     assert r.exit_code == 0, r.output
     return root / "run" / "checkpoints" / "last.pt"
@@ -117,7 +98,7 @@ def test_train_refuses_a_damaged_scan(sample_store, tmp_path, workers):
     shutil.copytree(sample_store, store)
     for shard in (0, 1, 2):  # every scan of 03, the one training sequence: the first window fails
         (store / "03" / "points" / "c" / str(shard) / "0" / "0").unlink()
-    (tmp_path / "tiny.yaml").write_text(TINY.format(workers=workers))
+    (tmp_path / "tiny.yaml").write_text(tiny_yaml(workers))
     r = invoke("train", store, tmp_path / "run", "--config", tmp_path / "tiny.yaml", "--steps", 2, "--quiet")
     assert r.exit_code == 2
     scan = int(re.match(rf"error: {re.escape(str(store))}: scan (\d+) ", r.stderr).group(1))

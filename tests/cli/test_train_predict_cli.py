@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from drives import tiny_run_yaml
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
@@ -13,28 +14,7 @@ from hapose.cli.app import app
 runner = CliRunner()
 pytestmark = pytest.mark.kitti
 
-TINY = """model:
-  window: 4
-  sampling:
-    num_points: 32
-  encoder:
-    k: 6
-    normal_lift: [8, 8]
-    channels: [16]
-    embed_dim: 16
-  attention:
-    point_layers: 1
-    point_ff: 32
-    scan_layers: 1
-    scan_ff: 32
-  decoder:
-    hidden: [16, 16]
-train:
-  batch_size: 2
-  num_workers: 0
-  val_windows: 2
-  log_every: 1
-"""
+TINY = tiny_run_yaml(batch_size=2, num_workers=0, val_windows=2, log_every=1)
 
 
 def invoke(*args):
