@@ -80,6 +80,17 @@ def validation_error(source: str, exc: ValidationError) -> ConfigError:
     return ConfigError(f"{source}: {where}: {err['msg']}")
 
 
+def flatten(mapping: dict, prefix: str = "") -> dict:
+    """Nested sections as dotted keys: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
+    out = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def dump_yaml(model: BaseModel) -> str:
     """The resolved config as YAML, for run folders."""
     return yaml.safe_dump(model.model_dump(mode="json"), sort_keys=False)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hapose.config import flatten
 from hapose.errors import ConfigError, InvalidDatasetError
 
 METRICS: tuple[tuple[str, str], ...] = (("t", "t (m)"), ("r", "r (rad)"), ("s", "s/window"))
@@ -132,17 +133,6 @@ def format_value(metric: str, x: float | None) -> str:
     return f"{x:.3f}" if x >= 0.01 else f"{x:.3g}"
 
 
-def flat_parameters(parameters: dict, prefix: str = "") -> dict:
-    """A run's parameters with nested sections as dotted keys (``sampling.num_points``)."""
-    out = {}
-    for key, value in parameters.items():
-        if isinstance(value, dict):
-            out.update(flat_parameters(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def method_names(evals: list[MethodEvaluation], names: list[str] | None = None) -> list[str]:
     """Row names: ``names`` when given, else each run's method, told apart by the parameters
     that differ between runs of one method (``open3d-multiway (voxel_size=0.5)``); a report
@@ -163,7 +153,7 @@ def method_names(evals: list[MethodEvaluation], names: list[str] | None = None) 
             group = [i for i, n in enumerate(out) if n == base]
             if len(group) < 2:
                 continue
-            params = {i: flat_parameters(evals[i].parameters) for i in group}
+            params = {i: flatten(evals[i].parameters) for i in group}
             keys = sorted({k for i in group for k in params[i]})
             differ = [k for k in keys if len({repr(params[i].get(k)) for i in group}) > 1]
             for i in group:

@@ -141,13 +141,9 @@ def _model_input_fields(config: dict) -> dict[str, object]:
     except ValidationError:
         pass  # a newer hapose's config: compared as it is
 
-    def flat(d: dict, prefix: str = "") -> dict:
-        out = {}
-        for key, value in d.items():
-            out.update(flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
-        return out
+    from hapose.config import flatten
 
-    return {k: v for k, v in flat(config).items() if not k.startswith("store.") and k != "padding.seed"}
+    return {k: v for k, v in flatten(config).items() if not k.startswith("store.") and k != "padding.seed"}
 
 
 def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
