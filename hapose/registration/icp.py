@@ -1,0 +1,110 @@
+"""Point-to-plane ICP of one pair of stored scans from an initial guess (Open3D).
+
+The scans come from the store as preprocessing left them: voxel-downsampled, ground removed,
+with their normals (x y z nx ny nz ... rows), so no per-scan preparation is left to do. There is
+one stage at one correspondence distance: the guess (the network's, or the composed refined
+steps) is expected to be close, which is what makes a coarse stage and an all-pairs search
+unnecessary.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """ICP of scan ``j`` onto scan ``i``.
+
+    Attributes:
+        i, j: scan indices (i < j).
+        T_i_j: ``(4, 4)`` the refined pose of scan j in scan i's frame (maps j's points into i).
+        init_T_i_j: ``(4, 4)`` the guess it started from.
+        information: ``(6, 6)`` Open3D's information matrix (rotation, translation) at the
+            correspondence distance, divided by the number of correspondences.
+        fitness: share of scan j's points with a correspondence.
+        rmse: RMSE (m) of those correspondences.
+        correspondences: their number.
+        accepted: the result passed the refinement's checks (fitness, size of the correction).
+        seconds: wall time.
+    """
+
+    i: int
+    j: int
+    T_i_j: np.ndarray
+    init_T_i_j: np.ndarray
+    information: np.ndarray
+    fitness: float
+    rmse: float
+    correspondences: int
+    accepted: bool
+    seconds: float
+
+
+def to_cloud(rows: np.ndarray):
+    """A stored scan's rows ``(N, >=6)`` (x y z nx ny nz ..., LiDAR frame) as an Open3D cloud
+    with normals."""
+    import open3d as o3d
+
+    rows = np.asarray(rows)
+    if rows.ndim != 2 or rows.shape[1] < 6:
+        raise ValueError(f"ICP needs rows of x y z nx ny nz, got shape {rows.shape}")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(rows[:, :3], dtype=np.float64)))
+    pcd.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(rows[:, 3:6], dtype=np.float64))
+    return pcd
+
+
+def correction_size(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """How far apart two poses are: ``(translation m, rotation rad)`` of ``inv(T_a) @ T_b``."""
+    D = np.linalg.solve(T_a, T_b)
+    angle = float(np.arccos(np.clip((np.trace(D[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    return float(np.linalg.norm(D[:3, 3])), angle
+
+
+def register_pair(
+    i: int,
+    j: int,
+    target,
+    source,
+    init_T_i_j: np.ndarray,
+    *,
+    max_distance: float,
+    max_iterations: int,
+    min_fitness: float,
+    max_correction: tuple[float, float],
+) -> PairResult:
+    """Point-to-plane ICP of ``source`` (scan j) onto ``target`` (scan i) from ``init_T_i_j``.
+
+    Args:
+        i, j: the scans' indices, recorded in the result.
+        target, source: Open3D clouds with normals (:func:`to_cloud`).
+        init_T_i_j: ``(4, 4)`` the guess.
+        max_distance: correspondence distance (m).
+        max_iterations: ICP iterations at most.
+        min_fitness: below this share of matched points the result is not accepted.
+        max_correction: ``(m, rad)``: a result further than this from the guess is not accepted
+            (ICP slid along a corridor or locked onto another structure).
+
+    Returns:
+        The :class:`PairResult`; ``accepted`` says whether to trust it.
+    """
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    t0 = time.perf_counter()
+    init = np.asarray(init_T_i_j, dtype=np.float64)
+    res = reg.registration_icp(
+        source, target, max_distance, init, reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=max_iterations),
+    )
+    T = np.asarray(res.transformation, dtype=np.float64).copy()
+    n = len(res.correspondence_set)
+    info = np.asarray(reg.get_information_matrix_from_point_clouds(source, target, max_distance, T), dtype=np.float64)
+    info = info / max(n, 1)
+    dt, dr = correction_size(init, T)
+    accepted = bool(res.fitness >= min_fitness and dt <= max_correction[0] and dr <= max_correction[1])
+    return PairResult(i, j, T, init, info, float(res.fitness), float(res.inlier_rmse), int(n), accepted,
+                      time.perf_counter() - t0)
