@@ -11,11 +11,15 @@ from hapose.cli.common import handle_errors, setup_logging
 
 @handle_errors
 def predict(
-    store: str = typer.Argument(..., help="Store written by 'hapose preprocess'."),
-    checkpoint: Path = typer.Argument(
-        ..., help="Checkpoint written by 'hapose train' (e.g. RUN_DIR/checkpoints/last.pt)."
+    store: str = typer.Argument(
+        ..., help="Store written by 'hapose preprocess' (with its default preset for the bundled model)."
     ),
     out_dir: Path = typer.Argument(..., help="Folder for XX.txt (KITTI format) and run.json."),
+    checkpoint: Path | None = typer.Option(
+        None, "--checkpoint", "-c",
+        help="Checkpoint written by 'hapose train' (e.g. RUN_DIR/checkpoints/last.pt); default the bundled model "
+        "(docs/model_card.md).",
+    ),
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="Sequences, e.g. 00,07; default all complete."
     ),
@@ -32,14 +36,24 @@ def predict(
     skip_bad_scans: bool = typer.Option(
         False, "--skip-bad-scans", help="Leave damaged scans out (interpolated, listed in run.json) instead of failing."
     ),
+    refine: str = typer.Option(
+        "none", "--refine",
+        help="none (the network alone) or icp (point-to-plane ICP between nearby scans from the network's poses, "
+        "then one pose graph over the drive).",
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
-    """Predict whole-drive trajectories in KITTI format from a store and a checkpoint."""
+    """Predict whole-drive trajectories in KITTI format from a store (with the bundled model, or --checkpoint)."""
     from hapose.datasets.kitti import parse_sequences
+    from hapose.errors import ConfigError
     from hapose.pipelines.predict import PredictConfig, run_predict
+    from hapose.registration.refine import RefineConfig
 
     setup_logging()
-    config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch)
+    if refine not in ("none", "icp"):
+        raise ConfigError(f"--refine {refine!r}: expected none or icp")
+    config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
+                           refine=RefineConfig() if refine == "icp" else None)
     names = parse_sequences(sequences) if sequences is not None else None
     report = run_predict(
         store,

@@ -24,6 +24,8 @@ from hapose.model.config import ModelConfig, from_flat_config
 
 FORMAT = "hapose-checkpoint"
 FORMAT_VERSION = 2
+# The model that ships inside the package (docs/model_card.md); hapose predict's default.
+BUNDLED_NAME = "hapose-cpu-v1.pt"
 
 
 def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
@@ -60,6 +62,45 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     except ValidationError as exc:
         raise CheckpointError(str(validation_error(f"{path}: model config", exc))) from None
     return ckpt
+
+
+def bundled_checkpoint():
+    """The bundled model's file, as an :mod:`importlib.resources` resource of ``hapose.model``."""
+    from importlib.resources import files
+
+    return files("hapose.model").joinpath("pretrained", BUNDLED_NAME)
+
+
+def read_bundled_checkpoint(device: str = "cpu") -> tuple[dict, str]:
+    """The bundled model's checkpoint dict and its file's ``sha256:...`` digest.
+
+    Raises:
+        CheckpointNotFoundError: this install of hapose lacks the file.
+    """
+    import hashlib
+    from importlib.resources import as_file
+
+    res = bundled_checkpoint()
+    if not res.is_file():
+        raise CheckpointNotFoundError(
+            f"the bundled model {BUNDLED_NAME} is missing from this hapose install ({res}); reinstall hapose, "
+            "or pass --checkpoint FILE"
+        )
+    with as_file(res) as path:
+        ckpt = read_checkpoint(path, device)
+        digest = "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return ckpt, digest
+
+
+def export_for_inference(src: str | Path, dst: str | Path) -> Path:
+    """Write ``src``'s checkpoint without the trainer's state: its inference weights (the moving
+    average when there is one) as ``model``, its config, training store's preprocessing and
+    step. What ships as the bundled model; ``hapose train --resume`` cannot continue from it."""
+    ckpt = read_checkpoint(src)
+    keep = ("hapose_version", "config", "store_fingerprint", "preprocess_config", "channels", "step")
+    state = {k: ckpt[k] for k in keep if k in ckpt}
+    state.update(model={k: v.clone() for k, v in inference_weights(ckpt).items()}, ema=None, inference_only=True)
+    return write_checkpoint(dst, state)
 
 
 def write_checkpoint(path: str | Path, state: dict) -> Path:

@@ -38,6 +38,7 @@ from pydantic import Field
 
 from hapose.config import StrictModel
 from hapose.errors import ConfigError, DamagedScanError, HaposeError, StoreError, StoreMismatchError
+from hapose.registration.refine import RefineConfig
 
 if TYPE_CHECKING:
     from hapose.model import ModelConfig, SampledScans, ScanSampler
@@ -56,6 +57,8 @@ class PredictConfig(StrictModel):
         device: ``auto``, ``cpu`` or ``cuda`` (:func:`hapose.model.resolve_device`).
         stitch: ``chain`` or ``graph`` (:data:`hapose.trajectories.STITCHERS`).
         seed: the point-sampling seed.
+        refine: geometric refinement of the network's trajectory (``--refine icp``,
+            :mod:`hapose.registration.refine`); None: the network alone.
     """
 
     window: int | None = None
@@ -64,6 +67,7 @@ class PredictConfig(StrictModel):
     device: str = "auto"
     stitch: str = "chain"
     seed: int = 0
+    refine: RefineConfig | None = None
 
     def resolve(self, model: ModelConfig) -> PredictConfig:
         """The same with window and stride decided for a network of config ``model``.
@@ -209,10 +213,10 @@ def predict_windows(
     return starts, window_poses
 
 
-def check_preprocess_config(ckpt: dict, ckpt_path: Path, store, *, allow_mismatch: bool = False) -> dict:
+def check_preprocess_config(ckpt: dict, ckpt_name: str, store, *, allow_mismatch: bool = False) -> dict:
     """Compare the preprocessing config of a checkpoint's training store with ``store``'s, in the
     fields a model depends on (:func:`hapose.preprocess.config.model_input_differences`) and the
-    channels.
+    channels. ``ckpt_name`` names the checkpoint in messages.
 
     Returns:
         What ``run.json`` records of the check: ``preprocess_check`` (``same``, ``mismatch
@@ -228,7 +232,7 @@ def check_preprocess_config(ckpt: dict, ckpt_path: Path, store, *, allow_mismatc
         logger.warning(
             "%s records no preprocessing config (an older checkpoint): %s could not be checked against the "
             "preprocessing of its training store",
-            ckpt_path,
+            ckpt_name,
             store.location,
         )
         return {"preprocess_check": "not made: the checkpoint records no preprocessing config"}
@@ -245,7 +249,7 @@ def check_preprocess_config(ckpt: dict, ckpt_path: Path, store, *, allow_mismatc
         if preset
         else "with the training store's config in a --config file (no preset has it; 'hapose inspect --json' prints it)"
     )
-    what = f"{ckpt_path} was trained on a store preprocessed otherwise than {store.location} ({fields})"
+    what = f"{ckpt_name} was trained on a store preprocessed otherwise than {store.location} ({fields})"
     if not allow_mismatch:
         raise StoreMismatchError(
             f"{what}; preprocess the drives into a new store {how}, or pass --allow-config-mismatch to predict anyway"
@@ -257,9 +261,46 @@ def check_preprocess_config(ckpt: dict, ckpt_path: Path, store, *, allow_mismatc
     }
 
 
+def refine_sequence(
+    seq, channels: list[str], indices: np.ndarray, poses_velo: np.ndarray, config: RefineConfig, *,
+    progress: bool = False,
+):
+    """Refine a sequence's predicted trajectory with ICP on its stored scans
+    (:func:`hapose.registration.refine.refine_trajectory`).
+
+    Args:
+        seq: the :class:`~hapose.store.StoredSequence`.
+        channels: the store's channels (:attr:`~hapose.store.PoseStore.channels`).
+        indices: ``(F,)`` the scans that took part, in order.
+        poses_velo: ``(F, 4, 4)`` their predicted ``T_velo0_veloi``, the seed.
+        config: the refinement's settings.
+
+    Returns:
+        The :class:`~hapose.registration.refine.RefineResult`.
+    """
+    from tqdm.auto import tqdm
+
+    from hapose.registration.refine import refine_trajectory
+
+    channels = list(channels)
+    missing = [c for c in ("x", "y", "z", "nx", "ny", "nz") if c not in channels]
+    if missing:
+        raise StoreError(
+            f"sequence {seq.name} in {seq.location} stores no {', '.join(missing)}; --refine icp needs the normals "
+            "that 'hapose preprocess' stores"
+        )
+    cols = [channels.index(c) for c in ("x", "y", "z", "nx", "ny", "nz")]
+    bar = tqdm(total=max(len(indices) - 1, 0), desc=f"refine {seq.name}", unit="pair", disable=not progress)
+    try:
+        return refine_trajectory(lambda k: seq.scan(int(indices[k]))[:, cols], len(indices), poses_velo, config,
+                                 on_pairs=bar.update)
+    finally:
+        bar.close()
+
+
 def run_predict(
     store_location: str | Path,
-    checkpoint: str | Path,
+    checkpoint: str | Path | None,
     out_dir: str | Path,
     *,
     sequences: list[str] | None = None,
@@ -273,7 +314,8 @@ def run_predict(
 
     Args:
         store_location: a store written by ``hapose preprocess``.
-        checkpoint: a checkpoint written by ``hapose train``.
+        checkpoint: a checkpoint written by ``hapose train``; None: the bundled model
+            (:func:`hapose.model.checkpoint.read_bundled_checkpoint`, docs/model_card.md).
         out_dir: where ``XX.txt`` and ``run.json`` go.
         sequences: names (a list: parse a selection such as ``"00,07"`` with
             :func:`hapose.datasets.parse_sequences`); default every complete sequence.
@@ -296,7 +338,7 @@ def run_predict(
     from tqdm.auto import tqdm
 
     from hapose.model import ScanSampler, load_model, read_checkpoint, resolve_device
-    from hapose.model.checkpoint import model_config
+    from hapose.model.checkpoint import BUNDLED_NAME, model_config, read_bundled_checkpoint
     from hapose.store import PoseStore
     from hapose.trajectories import STITCHERS, TrajectoryRun
 
@@ -305,8 +347,13 @@ def run_predict(
     config = config or PredictConfig()
     store = PoseStore(store_location)
     device = resolve_device(config.device)
-    ckpt_path = Path(checkpoint)
-    ckpt = read_checkpoint(ckpt_path)
+    if checkpoint is None:
+        ckpt, ckpt_sha256 = read_bundled_checkpoint()
+        ckpt_label = f"the bundled model {BUNDLED_NAME}"
+    else:
+        ckpt = read_checkpoint(checkpoint)
+        ckpt_sha256 = file_sha256(Path(checkpoint))
+        ckpt_label = str(checkpoint)
     mcfg = model_config(ckpt)
     cfg = config.model_copy(update={"device": device}).resolve(mcfg)
     names = sequences or store.complete_sequences
@@ -320,7 +367,7 @@ def run_predict(
         )
     for name in names:
         store.sequence(name)  # raises naming what the store holds
-    checked = check_preprocess_config(ckpt, ckpt_path, store, allow_mismatch=allow_config_mismatch)
+    checked = check_preprocess_config(ckpt, ckpt_label, store, allow_mismatch=allow_config_mismatch)
     model = load_model(ckpt, cfg.device)
     sampler = ScanSampler(mcfg)
 
@@ -371,6 +418,12 @@ def run_predict(
             "seconds_per_window": t_infer / len(starts),
         }
         poses_velo = STITCHERS[cfg.stitch](len(indices), starts, window_poses)
+        if cfg.refine is not None:
+            refined = refine_sequence(seq, store.channels, indices, poses_velo, cfg.refine, progress=progress)
+            poses_velo = refined.poses_velo
+            info["refine"] = refined.summary()
+            info["refine_seconds_per_window"] = refined.seconds / len(starts)
+            info["seconds_per_window"] = (t_infer + refined.seconds) / len(starts)
         run.write_sequence(name, poses_velo, valid, seq.array("timestamps"), seq.T_cam0_velo, info)
         # the whole sequence, its trajectory file written
         info["seconds"] = time.perf_counter() - t0
@@ -379,8 +432,8 @@ def run_predict(
     run.finish(
         parameters={**cfg.model_dump(mode="json"), "sampling": sampler.parameters()},
         sources={
-            "checkpoint": str(ckpt_path),
-            "checkpoint_sha256": file_sha256(ckpt_path),
+            "checkpoint": f"bundled:{BUNDLED_NAME}" if checkpoint is None else str(checkpoint),
+            "checkpoint_sha256": ckpt_sha256,
             "checkpoint_step": int(ckpt["step"]),
             "store": str(store_location),
             "store_fingerprint": store.fingerprint,

@@ -56,7 +56,8 @@ def damaged(sample_store, tmp_path) -> Path:
 
 def test_predict_refuses_a_damaged_scan(damaged, checkpoint, tmp_path):
     out = tmp_path / "pred"
-    r = invoke("predict", damaged, checkpoint, out, "--sequences", "07,03", "--quiet")  # DataLoader workers read
+    # the scans are read by DataLoader workers
+    r = invoke("predict", damaged, out, "--checkpoint", checkpoint, "--sequences", "07,03", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == f"error: {missing_line(damaged, '03', 4, 1)}\n"
     assert not (out / "03.txt").exists() and not (out / "run.json").exists()
@@ -64,7 +65,7 @@ def test_predict_refuses_a_damaged_scan(damaged, checkpoint, tmp_path):
 
 def test_predict_skip_bad_scans_interpolates_them(damaged, checkpoint, tmp_path):
     out = tmp_path / "pred"
-    r = invoke("predict", damaged, checkpoint, out, "--sequences", "03", "--skip-bad-scans", "--quiet")
+    r = invoke("predict", damaged, out, "--checkpoint", checkpoint, "--sequences", "03", "--skip-bad-scans", "--quiet")
     assert r.exit_code == 0, r.output
     warnings = [line for line in r.stderr.splitlines() if line.startswith("WARNING ")]
     assert warnings == [
@@ -83,7 +84,7 @@ def test_predict_refuses_a_sequence_missing_an_array(sample_store, checkpoint, t
     store = tmp_path / "s.zarr"
     shutil.copytree(sample_store, store)
     (store / "05" / "points" / "zarr.json").unlink()
-    r = invoke("predict", store, checkpoint, tmp_path / "pred", "--quiet")
+    r = invoke("predict", store, tmp_path / "pred", "--checkpoint", checkpoint, "--quiet")
     assert r.exit_code == 2
     assert r.stderr == (
         f"error: {store}: array points of sequence 05 cannot be opened (05/points/zarr.json does not exist); the "

@@ -65,14 +65,17 @@ def test_train_then_predict(sample_store, tiny_yaml, tmp_path):
         "checkpoint, 0.5 now); resume with the run's own config.yaml or start a new RUN_DIR\n"
     )
     out = tmp_path / "pred"
-    r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--sequences", "03,07", "--quiet")
+    r = invoke("predict", sample_store, out, "--checkpoint", run / "checkpoints" / "last.pt",
+               "--sequences", "03,07", "--quiet")
     assert r.exit_code == 0, r.output
     assert r.stdout.splitlines()[0].startswith("sequence 03: 10 scans in 3 windows, ")
     assert (out / "03.txt").read_text().count("\n") == 10
-    r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--window", 9, "--quiet")
+    r = invoke("predict", sample_store, out, "--checkpoint", run / "checkpoints" / "last.pt",
+               "--window", 9, "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --window 9: the checkpoint was trained on windows of 4; use 2 to 4\n"
-    r = invoke("predict", sample_store, run / "checkpoints" / "last.pt", out, "--device", "tpu", "--quiet")
+    r = invoke("predict", sample_store, out, "--checkpoint", run / "checkpoints" / "last.pt",
+               "--device", "tpu", "--quiet")
     assert r.exit_code == 2
     assert r.stderr == "error: --device 'tpu': expected cpu, cuda or auto\n"
 
@@ -115,12 +118,13 @@ def test_predict_bad_input(sample_store, checkpoint, tmp_path):
         (["-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
         (["-W", 3, "-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 2 for windows of 3"),
     ):
-        r = invoke("predict", sample_store, checkpoint, out, *option, "--quiet")
+        r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, *option, "--quiet")
         assert (r.exit_code, r.stderr) == (2, f"error: {line}\n"), option
     assert not out.exists()
 
     (tmp_path / "notes.txt").write_text("mine\n")
-    r = invoke("predict", sample_store, checkpoint, tmp_path / "notes.txt", "--sequences", "07", "--quiet")
+    r = invoke("predict", sample_store, tmp_path / "notes.txt", "--checkpoint", checkpoint, "--sequences", "07",
+               "--quiet")
     assert r.exit_code == 2
     assert r.stderr == (
         f"error: {tmp_path / 'notes.txt'} is a file; expected a folder for XX.txt and run.json: choose another "
@@ -133,7 +137,7 @@ def test_predict_bad_input(sample_store, checkpoint, tmp_path):
 
     writer = StoreWriter(tmp_path / "s.zarr", load_preprocess_config("fast"))
     writer.plan_sequence(SequenceMeta("03", np.arange(3), np.arange(3) * 0.1, np.eye(4), None, "sha256:x"))
-    r = invoke("predict", tmp_path / "s.zarr", checkpoint, out, "--quiet")
+    r = invoke("predict", tmp_path / "s.zarr", out, "--checkpoint", checkpoint, "--quiet")
     assert r.exit_code == 2
     assert r.stderr == (
         f"error: {tmp_path / 's.zarr'} holds no complete sequence (incomplete: 03); re-run 'hapose preprocess' with "
@@ -149,7 +153,7 @@ def test_predict_refuses_a_checkpoint_of_another_preprocessing(sample_store, che
     ckpt["preprocess_config"]["voxel"]["size"] = 0.2
     torch.save(ckpt, tmp_path / "other.pt")
     out = tmp_path / "pred"
-    r = invoke("predict", sample_store, tmp_path / "other.pt", out, "--sequences", "07", "--quiet")
+    r = invoke("predict", sample_store, out, "--checkpoint", tmp_path / "other.pt", "--sequences", "07", "--quiet")
     what = (
         f"{tmp_path / 'other.pt'} was trained on a store preprocessed otherwise than {sample_store} (voxel.size is "
         "0.2 in training, 0.4 here)"
@@ -161,8 +165,8 @@ def test_predict_refuses_a_checkpoint_of_another_preprocessing(sample_store, che
         "anyway\n"
     )
     assert not out.exists()
-    r = invoke("predict", sample_store, tmp_path / "other.pt", out, "--sequences", "07", "--allow-config-mismatch",
-               "--quiet")
+    r = invoke("predict", sample_store, out, "--checkpoint", tmp_path / "other.pt", "--sequences", "07",
+               "--allow-config-mismatch", "--quiet")
     assert r.exit_code == 0, r.output
     assert r.stderr == f"WARNING hapose.pipelines.predict: {what}; predicting anyway (--allow-config-mismatch)\n"
     run = json.loads((out / "run.json").read_text())

@@ -36,6 +36,7 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
         "device": "cpu",
         "stitch": "chain",
         "seed": 0,
+        "refine": None,
         "sampling": {
             "num_points": 32,
             "method": "random",
@@ -72,6 +73,35 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
         progress=False,
     )
     np.testing.assert_allclose(read_kitti_poses(tmp_path / "b2" / "00.txt"), T, atol=1e-6)
+
+
+@pytest.mark.kitti
+def test_refine_icp_brings_a_poor_network_to_the_scans(sample_store, tiny_checkpoint, tmp_path):
+    """The tiny network (3 training steps) is metres off; ICP on the stored scans from its poses,
+    then the drive's pose graph, lands within centimetres of KITTI's GT on the real sample."""
+    from hapose.eval.metrics import window_ape
+    from hapose.registration.refine import RefineConfig
+
+    opts = dict(sequences=["03", "05", "07"], num_workers=0, progress=False)
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "net", **opts)
+    run_predict(sample_store, tiny_checkpoint, tmp_path / "icp", config=PredictConfig(refine=RefineConfig()), **opts)
+    from hapose.store import PoseStore
+    from hapose.trajectories import velo_to_kitti_camera
+
+    store = PoseStore(sample_store)
+    for name, bound in (("03", 0.15), ("05", 0.06), ("07", 0.05)):
+        seq = store.sequence(name)
+        gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
+        net = window_ape(read_kitti_poses(tmp_path / "net" / f"{name}.txt"), gt)
+        icp = window_ape(read_kitti_poses(tmp_path / "icp" / f"{name}.txt"), gt)
+        assert icp[0] < bound and icp[1] < 0.004, (name, icp)
+        assert net[0] > 3 * icp[0], (name, net, icp)
+    run = json.loads((tmp_path / "icp" / "run.json").read_text())
+    assert run["parameters"]["refine"] == RefineConfig().model_dump(mode="json")
+    info = run["sequences"]["07"]
+    assert info["refine"]["pairs"] == 17 and info["refine"]["pairs_accepted"] == 17
+    assert info["refine_seconds_per_window"] > 0
+    assert info["seconds_per_window"] > info["refine_seconds_per_window"]
 
 
 @pytest.mark.kitti
