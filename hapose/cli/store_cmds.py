@@ -17,7 +17,11 @@ def preprocess(
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all."
     ),
-    config: str = typer.Option("paper", "--config", "-c", help="Preset name (paper, fast) or YAML file."),
+    config: str = typer.Option(
+        "fast", "--config", "-c",
+        help="Preset name (fast, paper, sim) or YAML file. The default, fast, is the preset the bundled model was "
+        "trained for: 'hapose predict' without --checkpoint needs it.",
+    ),
     workers: int | None = typer.Option(None, "--workers", "-w", min=1, help="Local dask workers; default all cores."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Use an existing dask cluster, tcp://HOST:PORT."),
     overwrite: bool = typer.Option(

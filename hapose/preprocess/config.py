@@ -121,7 +121,7 @@ class PreprocessConfig(StrictModel):
     store: StoreLayoutConfig = StoreLayoutConfig()
 
 
-def load_preprocess_config(name_or_path: str = "paper") -> PreprocessConfig:
+def load_preprocess_config(name_or_path: str = "fast") -> PreprocessConfig:
     """Read the ``preprocess`` section of a preset (``paper``, ``fast``) or YAML file."""
     from hapose.config import load_section
 
