@@ -6,7 +6,7 @@ DEMO ?= demo
 DEMO_STEPS ?= 200
 HAPOSE := $(VENV)/bin/hapose
 
-.PHONY: setup demo test lint bench clean-demo
+.PHONY: setup demo demo-train test lint bench clean-demo
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	VENV=$(VENV) bash scripts/setup.sh
@@ -14,17 +14,38 @@ $(STAMP): pyproject.toml scripts/setup.sh
 
 setup: $(STAMP)
 
-# The main job on an embedded default, no KITTI needed: simulate three short drives, preprocess
-# them into a verified store, train the cpu preset briefly on two, predict the third and
-# evaluate it against its GT (the table is printed; JSON and plots land in $(DEMO)/).
+# The main job on an embedded default, no KITTI and no training needed: simulate a drive (a
+# seed the bundled model never saw), preprocess it with the default preset into a verified
+# store, estimate its poses with the bundled model alone and refined (--refine icp), run
+# kiss-icp beside them, and compare the three against GT: the table is printed; report.md,
+# report.png and a render of one window land in $(DEMO)/.
 demo: $(STAMP)
 	rm -rf $(DEMO)
-	$(HAPOSE) simulate $(DEMO)/kitti --sequences 00-02 --frames 80 --seed 0
-	$(HAPOSE) preprocess $(DEMO)/kitti $(DEMO)/store.zarr --config sim
+	$(HAPOSE) simulate $(DEMO)/kitti --sequences 00 --frames 120 --seed 11
+	$(HAPOSE) preprocess $(DEMO)/kitti $(DEMO)/store.zarr
 	$(HAPOSE) inspect $(DEMO)/store.zarr --verify
-	$(HAPOSE) train $(DEMO)/store.zarr $(DEMO)/run --preset cpu --steps $(DEMO_STEPS) --val-sequences 02
-	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/run/checkpoints/last.pt $(DEMO)/pred --sequences 02
-	$(HAPOSE) evaluate $(DEMO)/kitti $(DEMO)/pred --protocol all --json $(DEMO)/eval.json --plots $(DEMO)/plots
+	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose
+	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose-icp --refine icp
+	$(HAPOSE) baseline kiss-icp $(DEMO)/kitti $(DEMO)/kiss-icp --no-kitti-correction
+	for m in hapose hapose-icp kiss-icp; do \
+	  $(HAPOSE) evaluate $(DEMO)/kitti $(DEMO)/$$m --protocol all --json $(DEMO)/$$m.json || exit 1; done
+	$(HAPOSE) report $(DEMO)/hapose.json $(DEMO)/hapose-icp.json $(DEMO)/kiss-icp.json \
+	  --names hapose,hapose+icp,kiss-icp --out $(DEMO)
+	$(HAPOSE) render $(DEMO)/kitti --sequence 00 --start 40 --poses hapose=$(DEMO)/hapose \
+	  --poses hapose+icp=$(DEMO)/hapose-icp --poses kiss-icp=$(DEMO)/kiss-icp --out $(DEMO)/render.png
+
+# The trainer's demo: simulate three short drives, preprocess them into a verified store,
+# train the cpu preset briefly on two, predict the third with that checkpoint and evaluate it.
+demo-train: $(STAMP)
+	rm -rf $(DEMO)-train
+	$(HAPOSE) simulate $(DEMO)-train/kitti --sequences 00-02 --frames 80 --seed 0
+	$(HAPOSE) preprocess $(DEMO)-train/kitti $(DEMO)-train/store.zarr --config sim
+	$(HAPOSE) inspect $(DEMO)-train/store.zarr --verify
+	$(HAPOSE) train $(DEMO)-train/store.zarr $(DEMO)-train/run --preset cpu --steps $(DEMO_STEPS) --val-sequences 02
+	$(HAPOSE) predict $(DEMO)-train/store.zarr $(DEMO)-train/pred --checkpoint $(DEMO)-train/run/checkpoints/last.pt \
+	  --sequences 02
+	$(HAPOSE) evaluate $(DEMO)-train/kitti $(DEMO)-train/pred --protocol all --json $(DEMO)-train/eval.json \
+	  --plots $(DEMO)-train/plots
 
 # The linter first (configured in pyproject.toml), then the suite.
 lint: $(STAMP)
@@ -37,4 +58,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/preprocess.py
 
 clean-demo:
-	rm -rf $(DEMO)
+	rm -rf $(DEMO) $(DEMO)-train

@@ -23,8 +23,8 @@ class PairResult:
         i, j: scan indices (i < j).
         T_i_j: ``(4, 4)`` the refined pose of scan j in scan i's frame (maps j's points into i).
         init_T_i_j: ``(4, 4)`` the guess it started from.
-        information: ``(6, 6)`` Open3D's information matrix (rotation, translation) at the
-            correspondence distance, divided by the number of correspondences.
+        information: ``(6, 6)`` the point-to-plane information (rotation, translation) in frame
+            i, per correspondence (:func:`plane_information`).
         fitness: share of scan j's points with a correspondence.
         rmse: RMSE (m) of those correspondences.
         correspondences: their number.
@@ -55,6 +55,16 @@ def to_cloud(rows: np.ndarray):
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(rows[:, :3], dtype=np.float64)))
     pcd.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(rows[:, 3:6], dtype=np.float64))
     return pcd
+
+
+def plane_information(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """The point-to-plane information of a registration, per correspondence: the mean of
+    ``J^T J`` with ``J = [q x n, n]`` for target points ``q`` and normals ``n`` ``(K, 3)``, the
+    Jacobian of ``n . (T p - q)`` for a perturbation ``Exp(delta) T`` (rotation, translation) in
+    the target's frame. Unlike Open3D's point-to-point information it sees the directions a scene
+    leaves unconstrained (a corridor's length)."""
+    J = np.hstack([np.cross(points, normals), normals])
+    return J.T @ J / max(len(J), 1)
 
 
 def correction_size(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
@@ -101,9 +111,10 @@ def register_pair(
         reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=max_iterations),
     )
     T = np.asarray(res.transformation, dtype=np.float64).copy()
-    n = len(res.correspondence_set)
-    info = np.asarray(reg.get_information_matrix_from_point_clouds(source, target, max_distance, T), dtype=np.float64)
-    info = info / max(n, 1)
+    pairs = np.asarray(res.correspondence_set)
+    n = len(pairs)
+    info = plane_information(np.asarray(target.points)[pairs[:, 1]], np.asarray(target.normals)[pairs[:, 1]]) \
+        if n else np.zeros((6, 6))
     dt, dr = correction_size(init, T)
     accepted = bool(res.fitness >= min_fitness and dt <= max_correction[0] and dr <= max_correction[1])
     return PairResult(i, j, T, init, info, float(res.fitness), float(res.inlier_rmse), int(n), accepted,

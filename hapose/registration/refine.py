@@ -48,7 +48,12 @@ class RefineConfig(StrictModel):
     offsets: tuple[int, ...] = Field(
         (1, 2), min_length=1, description="pairs (i, i + d) registered, for each d; 1 must be among them"
     )
-    max_distance: float = Field(1.0, gt=0, description="ICP correspondence distance (m); one stage, no coarse one")
+    max_distance: float = Field(
+        1.0, gt=0, description="ICP correspondence distance (m) of the consecutive pairs; one stage, no coarse one"
+    )
+    far_distance: float = Field(
+        0.5, gt=0, description="the same for the pairs further apart, which start from the refined steps"
+    )
     max_iterations: int = Field(30, ge=1, description="ICP iterations per pair at most")
     min_fitness: float = Field(0.3, ge=0, le=1, description="share of matched points below which a pair is dropped")
     max_correction_m: float = Field(2.0, gt=0, description="a pair moved further than this from its guess is dropped")
@@ -192,7 +197,8 @@ def refine_trajectory(
             if on_pairs is not None:
                 on_pairs(len(idx))
             # 2. the pairs further apart whose scans are all loaded now, seeded by the refined steps
-            far.extend(_register_far(pool, clouds, steps, config.offsets, kw, range(idx.start + 1, idx.stop + 1)))
+            far.extend(_register_far(pool, clouds, steps, config.offsets, {**kw, "max_distance": config.far_distance},
+                                     range(idx.start + 1, idx.stop + 1)))
             clouds.drop_below(idx.stop + 1 - d_max)
     step_T = [p.T_i_j if p.accepted else p.init_T_i_j for p in steps]
     chain = np.tile(np.eye(4), (F, 1, 1))

@@ -1,0 +1,204 @@
+"""Refinement against the classical methods: window APE at strides 1-4, whole-drive drift, time.
+
+Methods, side by side on the same scans in one run:
+
+* ``network``: the checkpoint alone (windows of W, stride W - 1, chained);
+* ``refine/identity``, ``refine/const-vel``, ``refine/network``: ``--refine icp``
+  (:mod:`hapose.registration.refine`) seeded by the identity, by constant velocity (each step
+  from the previous refined one) and by the network: what the network's guess is worth;
+* ``kiss-icp`` and ``multiway-0.5`` (Open3D multiway at voxel 0.5, serial), on the raw scans;
+  ``multiway-0.05`` (the seed paper's voxel) on the real windows at stride 1.
+
+Data: the real KITTI sample (``--kitti``, sequences ``--real``; 03 and 05 were in the bundled
+model's training, 07 was not), held-out simulated drives (``--sim-seed``, a seed no training
+used) and one long simulated drive for KITTI t_rel / r_rel (network, refine/network, kiss-icp).
+Stride k takes every k-th scan. Window APE uses the evaluation's windows of 10 scans (evenly
+spaced, up to 100 a drive; a strided real sequence shorter than 10 scans is one window of all
+of them) in the KITTI camera frame; time per window divides a method's wall time by the tiling
+windows of W with stride W - 1, as ``hapose baseline`` reports it. Stores use the default
+preprocessing preset (``fast``).
+
+Usage: ``python benchmarks/refine.py --work DIR [--checkpoint FILE] [--json out.json]``
+(default checkpoint: the bundled model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("network", "refine/identity", "refine/const-vel", "refine/network", "kiss-icp", "multiway-0.5")
+
+
+def _prepare(args):
+    from hapose.datasets.sim import simulate_drive
+    from hapose.pipelines.preprocess import run_preprocess
+    from hapose.preprocess import load_preprocess_config
+
+    fast = load_preprocess_config("fast")
+    work = args.work
+    data = {"real": (Path(args.kitti), work / "kitti.zarr", args.real.split(","))}
+    sim_names = [f"{k:02d}" for k in range(args.sim_drives)]
+    data["sim"] = (work / "sim", work / "sim.zarr", sim_names)
+    if args.long_frames:
+        data["long"] = (work / "long", work / "long.zarr", ["00"])
+    for key, (root, store, names) in data.items():
+        if key == "sim" and not all((root / "sequences" / n).is_dir() for n in names):
+            simulate_drive(root, names, args.sim_frames, args.sim_seed, progress=False)
+        if key == "long" and not (root / "sequences" / "00").is_dir():
+            simulate_drive(root, ["00"], args.long_frames, args.sim_seed + 1, progress=False)
+        run_preprocess(root, store, config=fast, sequences=names, workers=2, progress=False)
+    return data
+
+
+class Runner:
+    """The methods on one strided drive: scan indices ``idx`` of a sequence."""
+
+    def __init__(self, model, sampler, window: int):
+        self.model, self.sampler, self.window = model, sampler, window
+
+    def network(self, store, name, idx):
+        from hapose.pipelines.predict import predict_windows, read_sampled_scans
+        from hapose.trajectories import stitch_chain
+
+        scans = read_sampled_scans(str(store), name, idx, self.sampler, num_workers=0)
+        t = time.perf_counter()
+        starts, outs = predict_windows(self.model, scans, self.window, self.window - 1)
+        return stitch_chain(len(idx), starts, outs), time.perf_counter() - t
+
+    def refine(self, seq, idx, init, seed):
+        from hapose.registration.refine import RefineConfig, refine_trajectory
+
+        res = refine_trajectory(lambda k: seq.scan(int(idx[k]))[:, :6], len(idx), init, RefineConfig(), seed=seed)
+        return res.poses_velo, res.seconds, res.summary()
+
+    @staticmethod
+    def baseline(kind: str, raw, idx, real: bool):
+        from hapose.baselines import KissICPBaseline, KissICPConfig, MultiwayConfig, Open3DMultiway, SubsetScans
+
+        src = SubsetScans(raw, tuple(int(i) for i in idx))
+        if kind == "kiss-icp":
+            res = KissICPBaseline(KissICPConfig(kitti_correction=real)).estimate(src)
+        else:
+            res = Open3DMultiway(MultiwayConfig(voxel_size=float(kind.split("-")[1]))).estimate(src)
+        return res.poses_velo, res.seconds
+
+
+def _window_errors(est_velo, gt_velo, T_cam0_velo, window):
+    from hapose.eval.metrics import window_ape
+    from hapose.eval.protocol import evenly_spaced_windows
+    from hapose.trajectories import velo_to_kitti_camera
+
+    est, gt = velo_to_kitti_camera(est_velo, T_cam0_velo), velo_to_kitti_camera(gt_velo, T_cam0_velo)
+    w = min(window, len(gt))
+    return [window_ape(est[s : s + w], gt[s : s + w]) for s in evenly_spaced_windows(len(gt), w, 100)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, required=True, help="drives, stores and the JSON go here (reused)")
+    ap.add_argument("--checkpoint", type=Path, help="default: the bundled model")
+    ap.add_argument("--kitti", default="../shared/kitti")
+    ap.add_argument("--real", default="03,05,07")
+    ap.add_argument("--sim-seed", type=int, default=2)
+    ap.add_argument("--sim-drives", type=int, default=4)
+    ap.add_argument("--sim-frames", type=int, default=160)
+    ap.add_argument("--long-frames", type=int, default=2000, help="0: no long drive")
+    ap.add_argument("--strides", type=int, nargs="+", default=[1, 2, 3, 4])
+    ap.add_argument("--paper-multiway", action=argparse.BooleanOptionalAction, default=True,
+                    help="multiway at voxel 0.05 on the real windows at stride 1")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+
+    import torch
+
+    from hapose.datasets.kitti import open_kitti
+    from hapose.eval.metrics import kitti_segment_errors
+    from hapose.model import ScanSampler, load_model, read_checkpoint
+    from hapose.model.checkpoint import model_config, read_bundled_checkpoint
+    from hapose.store import PoseStore
+    from hapose.trajectories import velo_to_kitti_camera
+
+    torch.set_num_threads(2)
+    args.work.mkdir(parents=True, exist_ok=True)
+    ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else read_bundled_checkpoint()[0]
+    mcfg = model_config(ckpt)
+    run = Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window)
+    data = _prepare(args)
+    rows = []
+    for key in ("real", "sim"):
+        root, store, names = data[key]
+        pstore = PoseStore(store)
+        raws = {s.name: s for s in open_kitti(root, names)}
+        for stride in args.strides:
+            acc = {m: {"errors": [], "seconds": 0.0, "windows": 0} for m in METHODS + ("multiway-0.05",)}
+            for name in names:
+                seq = pstore.sequence(name)
+                idx = np.arange(0, seq.num_scans, stride)
+                gt = seq.poses_velo[idx]
+                gt = np.linalg.solve(gt[0], gt)
+                tiles = max(1, int(np.ceil((len(idx) - 1) / (run.window - 1))))
+                est = {}
+                est["network"], sec = run.network(store, name, idx)
+                out = {"network": sec}
+                for m, init, seed in (("refine/identity", np.tile(np.eye(4), (len(idx), 1, 1)), "poses"),
+                                      ("refine/const-vel", None, "constant-velocity"),
+                                      ("refine/network", est["network"], "poses")):
+                    est[m], out[m], _ = run.refine(seq, idx, init, seed)
+                methods = ["kiss-icp", "multiway-0.5"] + (
+                    ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
+                for m in methods:
+                    est[m], out[m] = run.baseline(m, raws[name], idx, key == "real")
+                for m in est:
+                    acc[m]["errors"] += _window_errors(est[m], gt, seq.T_cam0_velo, run.window)
+                    acc[m]["seconds"] += out[m]
+                    acc[m]["windows"] += tiles
+                print(f"  {key} {name} stride {stride}: " + ", ".join(
+                    f"{m} {np.mean([e[0] for e in _window_errors(est[m], gt, seq.T_cam0_velo, run.window)]):.3f} m"
+                    for m in est), flush=True)
+            for m, a in acc.items():
+                if a["errors"]:
+                    e = np.array(a["errors"])
+                    rows.append({"data": key, "stride": stride, "method": m, "windows": len(e),
+                                 "ape_t_m": float(e[:, 0].mean()), "ape_r_rad": float(e[:, 1].mean()),
+                                 "worst_t_m": float(e[:, 0].max()),
+                                 "seconds_per_window": a["seconds"] / a["windows"]})
+    drift = []
+    if "long" in data:
+        root, store, names = data["long"]
+        seq = PoseStore(store).sequence("00")
+        raw = open_kitti(root, ["00"])[0]
+        idx = np.arange(seq.num_scans)
+        gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
+        tiles = int(np.ceil((len(idx) - 1) / (run.window - 1)))
+        net, t_net = run.network(store, "00", idx)
+        ref, t_ref, summ = run.refine(seq, idx, net, "poses")
+        kiss, t_kiss = run.baseline("kiss-icp", raw, idx, False)
+        for m, est, sec in (("network", net, t_net), ("refine/network", ref, t_ref), ("kiss-icp", kiss, t_kiss)):
+            seg = kitti_segment_errors(velo_to_kitti_camera(est, seq.T_cam0_velo), gt)
+            drift.append({"method": m, "scans": len(idx), "t_rel_percent": seg.t_rel_percent,
+                          "r_rel_deg_per_100m": seg.r_rel_deg_per_100m, "seconds_per_window": sec / tiles})
+        drift.append({"method": "refine/network pairs", **summ})
+
+    print(f"\nrefinement benchmark, checkpoint {args.checkpoint or 'bundled'}")
+    print("| data | stride | method | windows | APE t (m) | APE r (rad) | worst t (m) | s / window |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['data']} | {r['stride']} | {r['method']} | {r['windows']} | {r['ape_t_m']:.3f} | "
+              f"{r['ape_r_rad']:.4f} | {r['worst_t_m']:.3f} | {r['seconds_per_window']:.3f} |")
+    if drift:
+        print("\n| long drive | t_rel (%) | r_rel (deg/100 m) | s / window |\n|---|---|---|---|")
+        for d in drift:
+            if "t_rel_percent" in d:
+                print(f"| {d['method']} | {d['t_rel_percent']:.2f} | {d['r_rel_deg_per_100m']:.3f} | "
+                      f"{d['seconds_per_window']:.3f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"windows": rows, "long_drive": drift}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
