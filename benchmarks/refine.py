@@ -15,8 +15,11 @@ used) and one long simulated drive for KITTI t_rel / r_rel (network, refine/netw
 Stride k takes every k-th scan. Window APE uses the evaluation's windows of 10 scans (evenly
 spaced, up to 100 a drive; a strided real sequence shorter than 10 scans is one window of all
 of them) in the KITTI camera frame; time per window divides a method's wall time by the tiling
-windows of W with stride W - 1, as ``hapose baseline`` reports it. Stores use the default
-preprocessing preset (``fast``).
+windows of W with stride W - 1, as ``hapose baseline`` reports it (``refine/network``: the
+network's inference and the refinement together; reading the store is left out of both). Stores
+use the default preprocessing preset (``fast``). A straight window (GT turning less than the
+validation's threshold) counts against a method when its rotation error there exceeds the
+identity's (a spurious turn).
 
 Usage: ``python benchmarks/refine.py --work DIR [--checkpoint FILE] [--json out.json]``
 (default checkpoint: the bundled model).
@@ -89,13 +92,20 @@ class Runner:
 
 
 def _window_errors(est_velo, gt_velo, T_cam0_velo, window):
+    """Per evaluation window: (APE t, APE r, whether it goes straight, the identity's APE r)."""
     from hapose.eval.metrics import window_ape
     from hapose.eval.protocol import evenly_spaced_windows
+    from hapose.pipelines.train.validation import is_turning
     from hapose.trajectories import velo_to_kitti_camera
 
     est, gt = velo_to_kitti_camera(est_velo, T_cam0_velo), velo_to_kitti_camera(gt_velo, T_cam0_velo)
     w = min(window, len(gt))
-    return [window_ape(est[s : s + w], gt[s : s + w]) for s in evenly_spaced_windows(len(gt), w, 100)]
+    out = []
+    for s in evenly_spaced_windows(len(gt), w, 100):
+        g = gt[s : s + w]
+        t, r = window_ape(est[s : s + w], g)
+        out.append((t, r, not is_turning(g), window_ape(np.tile(np.eye(4), (w, 1, 1)), g)[1]))
+    return out
 
 
 def main() -> None:
@@ -149,6 +159,7 @@ def main() -> None:
                                       ("refine/const-vel", None, "constant-velocity"),
                                       ("refine/network", est["network"], "poses")):
                     est[m], out[m], _ = run.refine(seq, idx, init, seed)
+                out["refine/network"] += out["network"]  # the method's cost: the network, then ICP
                 methods = ["kiss-icp", "multiway-0.5"] + (
                     ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
                 for m in methods:
@@ -163,9 +174,13 @@ def main() -> None:
             for m, a in acc.items():
                 if a["errors"]:
                     e = np.array(a["errors"])
+                    straight = e[:, 2] > 0
                     rows.append({"data": key, "stride": stride, "method": m, "windows": len(e),
                                  "ape_t_m": float(e[:, 0].mean()), "ape_r_rad": float(e[:, 1].mean()),
                                  "worst_t_m": float(e[:, 0].max()),
+                                 "straight_windows": int(straight.sum()),
+                                 # straight windows on which the method's rotation is worse than no turn at all
+                                 "straight_worse_than_identity": int((e[straight, 1] > e[straight, 3]).sum()),
                                  "seconds_per_window": a["seconds"] / a["windows"]})
     drift = []
     if "long" in data:
@@ -178,18 +193,21 @@ def main() -> None:
         net, t_net = run.network(store, "00", idx)
         ref, t_ref, summ = run.refine(seq, idx, net, "poses")
         kiss, t_kiss = run.baseline("kiss-icp", raw, idx, False)
-        for m, est, sec in (("network", net, t_net), ("refine/network", ref, t_ref), ("kiss-icp", kiss, t_kiss)):
+        methods = (("network", net, t_net), ("refine/network", ref, t_net + t_ref), ("kiss-icp", kiss, t_kiss))
+        for m, est, sec in methods:
             seg = kitti_segment_errors(velo_to_kitti_camera(est, seq.T_cam0_velo), gt)
             drift.append({"method": m, "scans": len(idx), "t_rel_percent": seg.t_rel_percent,
                           "r_rel_deg_per_100m": seg.r_rel_deg_per_100m, "seconds_per_window": sec / tiles})
         drift.append({"method": "refine/network pairs", **summ})
 
     print(f"\nrefinement benchmark, checkpoint {args.checkpoint or 'bundled'}")
-    print("| data | stride | method | windows | APE t (m) | APE r (rad) | worst t (m) | s / window |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| data | stride | method | windows | APE t (m) | APE r (rad) | worst t (m) | straight, r > identity's "
+          "| s / window |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['data']} | {r['stride']} | {r['method']} | {r['windows']} | {r['ape_t_m']:.3f} | "
-              f"{r['ape_r_rad']:.4f} | {r['worst_t_m']:.3f} | {r['seconds_per_window']:.3f} |")
+              f"{r['ape_r_rad']:.4f} | {r['worst_t_m']:.3f} | {r['straight_worse_than_identity']} of "
+              f"{r['straight_windows']} | {r['seconds_per_window']:.3f} |")
     if drift:
         print("\n| long drive | t_rel (%) | r_rel (deg/100 m) | s / window |\n|---|---|---|---|")
         for d in drift:

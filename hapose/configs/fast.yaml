@@ -1,4 +1,5 @@
-# A quick preset for tests and demos: coarse voxels, small P_max. Same steps as paper.yaml.
+# The default preset of `hapose preprocess`: coarse voxels, small P_max, the same steps as
+# paper.yaml. The bundled model (docs/model_card.md) was trained on stores of it and reads them.
 preprocess:
   crop:
     min_range: 2.5
