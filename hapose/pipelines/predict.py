@@ -19,9 +19,14 @@ missing from the store (skipped as broken) are left out of the windows and their
 interpolated between their neighbours in time. Trajectories go to ``OUT_DIR/XX.txt`` in KITTI
 format with ``OUT_DIR/run.json`` (:class:`hapose.trajectories.TrajectoryRun`).
 
-Imports only :mod:`hapose.model`, :mod:`hapose.store` and :mod:`hapose.trajectories` of hapose's
-stages (and :mod:`hapose.preprocess.config`, to compare the store's preprocessing with the
-checkpoint's training store's).
+With a :class:`~hapose.registration.refine.RefineConfig` (``--refine icp``) the stitched
+trajectory then seeds ICP between nearby stored scans and one pose graph over the sequence
+(:func:`refine_sequence`). Without a checkpoint the bundled model predicts
+(:func:`hapose.model.checkpoint.read_bundled_checkpoint`).
+
+Imports only :mod:`hapose.model`, :mod:`hapose.store`, :mod:`hapose.registration` and
+:mod:`hapose.trajectories` of hapose's stages (and :mod:`hapose.preprocess.config`, to compare
+the store's preprocessing with the checkpoint's training store's).
 """
 
 from __future__ import annotations
