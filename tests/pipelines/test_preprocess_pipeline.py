@@ -107,8 +107,10 @@ def test_ctrl_c_is_one_line_exit_130_and_the_store_resumes(kitti_sample, tmp_pat
     """Ctrl-C at a terminal signals the whole foreground process group, dask's workers included:
     one line and exit code 130, no worker traceback, and the same command finishes the store."""
     store = tmp_path / "store"
+    # all 41 scans (11 shards): once the first shard is written, seconds of work remain, so the
+    # signal lands mid-run rather than in the cluster's shutdown after the last shard
     cmd = [sys.executable, "-m", "hapose.cli.app", "preprocess", str(kitti_sample), str(store),
-           "--sequences", "07", "--config", "fast", "--workers", "1", "--quiet"]
+           "--config", "fast", "--workers", "1", "--quiet"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -121,6 +123,6 @@ def test_ctrl_c_is_one_line_exit_130_and_the_store_resumes(kitti_sample, tmp_pat
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err == "interrupted: re-run the same command to resume\n"
-    assert PoseStore(store).complete_sequences == []
+    assert len(PoseStore(store).complete_sequences) < 4
     subprocess.run(cmd, env=env, check=True, capture_output=True)
-    assert PoseStore(store).verify() == {"07": 10}
+    assert PoseStore(store).verify() == {"00": 11, "03": 10, "05": 10, "07": 10}
