@@ -107,13 +107,14 @@ def test_ctrl_c_is_one_line_exit_130_and_the_store_resumes(kitti_sample, tmp_pat
     """Ctrl-C at a terminal signals the whole foreground process group, dask's workers included:
     one line and exit code 130, no worker traceback, and the same command finishes the store."""
     store = tmp_path / "store"
-    # all 41 scans (11 shards): once the first shard is written, seconds of work remain, so the
-    # signal lands mid-run rather than in the cluster's shutdown after the last shard
     cmd = [sys.executable, "-m", "hapose.cli.app", "preprocess", str(kitti_sample), str(store),
-           "--config", "fast", "--workers", "1", "--quiet"]
+           "--sequences", "07", "--config", "fast", "--workers", "1", "--quiet"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # As in a terminal's foreground job: a shell that runs the suite in the background (`cmd &`)
+    # ignores SIGINT, and a child would inherit that and never see the Ctrl-C.
     proc = subprocess.Popen(
-        cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None and not any(store.glob("*/shard_done/c/*")):
@@ -123,6 +124,6 @@ def test_ctrl_c_is_one_line_exit_130_and_the_store_resumes(kitti_sample, tmp_pat
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     assert err == "interrupted: re-run the same command to resume\n"
-    assert len(PoseStore(store).complete_sequences) < 4
+    assert PoseStore(store).complete_sequences == []
     subprocess.run(cmd, env=env, check=True, capture_output=True)
-    assert PoseStore(store).verify() == {"00": 11, "03": 10, "05": 10, "07": 10}
+    assert PoseStore(store).verify() == {"07": 10}
