@@ -196,6 +196,11 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
                 client = stack.enter_context(Client(cluster))
             try:
                 yield client
+            except KeyboardInterrupt:
+                # Ctrl-C: the futures in flight are cancelled and the scheduler may log at ERROR
+                # that it could not gather them; the one line the CLI prints says it all.
+                dask_log.setLevel(logging.CRITICAL)
+                raise
             except BaseException:
                 # Stopped half-way (Ctrl-C, an error): the workers may be mid-task, and distributed
                 # warns about each one it has to kill; the caller reports what happened.
