@@ -49,7 +49,8 @@ class GraphResult:
     weights: np.ndarray
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
+def skew(v: np.ndarray) -> np.ndarray:
+    """``(..., 3, 3)`` the cross-product matrices ``[v]x`` of vectors ``(..., 3)``."""
     out = np.zeros(v.shape[:-1] + (3, 3))
     out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
     out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
@@ -60,7 +61,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
 def _right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     """``(E, 3, 3)`` the inverse right Jacobian of SO(3) at rotation vectors ``(E, 3)``."""
     theta = np.linalg.norm(phi, axis=1)[:, None, None]
-    K = _skew(phi)
+    K = skew(phi)
     small = theta < 1e-6
     th = np.where(small, 1.0, theta)
     coef = np.where(small, 1.0 / 12.0, 1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
@@ -133,7 +134,7 @@ def optimize_pose_graph(
         Aj = np.zeros((len(edges), 6, 6))
         Jr_inv = _right_jacobian_inv(e[:, :3])
         Ai[:, :3, :3] = -Jr_inv @ np.einsum("eba,ebc->eac", Rj, np.swapaxes(RiT, 1, 2))  # -Jr^-1 R_j^T R_i
-        Ai[:, 3:, :3] = _skew(v)
+        Ai[:, 3:, :3] = skew(v)
         Ai[:, 3:, 3:] = -RiT
         Aj[:, :3, :3] = Jr_inv
         Aj[:, 3:, 3:] = RiT

@@ -34,7 +34,7 @@ from pydantic import Field, field_validator
 from hapose.config import StrictModel
 from hapose.geometry import inverse
 from hapose.registration.icp import PairResult, register_pair, to_cloud
-from hapose.registration.pose_graph import PoseEdge, optimize_pose_graph
+from hapose.registration.pose_graph import PoseEdge, optimize_pose_graph, skew
 
 logger = logging.getLogger(__name__)
 
@@ -110,10 +110,9 @@ def _edge_information(p: PairResult, sigma: float) -> np.ndarray:
     """ICP's information (left perturbation of ``T_i_j`` in frame i) in the coordinates of the
     pose graph's error, ``e = M delta`` with ``M = [[R^T, 0], [-[t]x, I]]``, scaled by ``sigma``."""
     R, t = p.T_i_j[:3, :3], p.T_i_j[:3, 3]
-    skew = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
     M_inv = np.zeros((6, 6))
     M_inv[:3, :3] = R
-    M_inv[3:, :3] = skew @ R
+    M_inv[3:, :3] = skew(t) @ R
     M_inv[3:, 3:] = np.eye(3)
     return M_inv.T @ p.information @ M_inv / sigma**2
 
