@@ -92,3 +92,90 @@ def tiny_run_yaml(**train) -> str:
     import yaml
 
     return yaml.safe_dump({"model": {**TINY_MODEL, "window": 4}, "train": train}, sort_keys=False)
+
+
+def write_cloud_folder(kitti_root: Path, out: Path, suffix: str, *, seq: str = "00", times: bool = True,
+                       gt: str | None = "tum", calib: bool = False) -> Path:
+    """A KITTI sequence's scans rewritten as a folder drive: one ``scan_N{suffix}`` file a scan
+    (``.bin`` copied; ``.ply``/``.pcd`` written by Open3D as float32 xyz), with ``times.txt``,
+    ``poses.txt`` (GT as ``tum`` or ``kitti`` rows, of the LiDAR unless ``calib``, which also
+    copies ``calib.txt`` so that the GT stays the camera's) when asked. Names are unpadded, so
+    only a natural sort orders them right."""
+    import shutil
+
+    import open3d as o3d
+
+    from hapose.datasets import open_kitti
+
+    (k,) = open_kitti(kitti_root, [seq])
+    out.mkdir(parents=True)
+    for i, p in enumerate(k.scan_paths):
+        dst = out / f"scan_{i}{suffix}"
+        if suffix == ".bin":
+            shutil.copy(p, dst)
+        else:
+            pcd = o3d.t.geometry.PointCloud(o3d.core.Tensor(k.load_scan(i)[:, :3].astype(np.float32)))
+            assert o3d.t.io.write_point_cloud(str(dst), pcd)
+    if times:
+        (out / "times.txt").write_text("".join(f"{t:.6f}\n" for t in k.timestamps))
+    if calib:
+        shutil.copy(k.sequence_dir / "calib.txt", out / "calib.txt")
+    if gt is not None:
+        T = np.asarray(read_gt_cam0(kitti_root, seq)) if calib else k.poses_velo
+        if gt == "kitti":
+            rows = [" ".join(f"{v:.12e}" for v in P[:3].ravel()) for P in T]
+        else:
+            from scipy.spatial.transform import Rotation
+
+            q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+            rows = [f"{t:.6f} " + " ".join(f"{v:.12e}" for v in (*P[:3, 3], *qi))
+                    for t, P, qi in zip(k.timestamps, T, q)]
+        (out / "poses.txt").write_text("# GT\n" + "\n".join(rows) + "\n")
+    return out
+
+
+def read_gt_cam0(kitti_root: Path, seq: str) -> np.ndarray:
+    from hapose.trajectories import read_kitti_poses
+
+    return read_kitti_poses(kitti_root / "poses" / f"{seq}.txt")
+
+
+def write_bag(kitti_root: Path, out: Path, kind: str, *, seq: str = "00", topics: tuple[str, ...] = ("/points",),
+              t0_ns: int = 1_700_000_000_000_000_000) -> Path:
+    """A KITTI sequence's scans as PointCloud2 messages (x y z intensity, float32) on each of
+    ``topics``, received 0.1 s apart from ``t0_ns``: ``kind`` ``ros1`` (``out`` a .bag file),
+    ``ros2-sqlite`` or ``ros2-mcap`` (``out`` a bag folder)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from hapose.datasets import open_kitti
+
+    (k,) = open_kitti(kitti_root, [seq])
+    ts = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
+    names = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/PointField", "std_msgs/msg/Header",
+             "builtin_interfaces/msg/Time")
+    PointCloud2, PointField, Header, Time = (ts.types[n] for n in names)
+    fields = [PointField(name=c, offset=4 * j, datatype=7, count=1) for j, c in enumerate(("x", "y", "z", "intensity"))]
+
+    def message(i: int, t: int):
+        pts = k.load_scan(i).astype(np.float32)
+        header = Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="velodyne",
+                        **({"seq": i} if "seq" in Header.__dataclass_fields__ else {}))
+        return PointCloud2(header=header, height=1, width=len(pts), fields=fields, is_bigendian=False, point_step=16,
+                           row_step=16 * len(pts), data=pts.view(np.uint8).ravel(), is_dense=True)
+
+    if kind == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        writer, serialize = Writer(out), ts.serialize_ros1
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if kind == "ros2-mcap" else StoragePlugin.SQLITE3
+        writer, serialize = Writer(out, version=8, storage_plugin=plugin), ts.serialize_cdr
+    with writer as w:
+        conns = [w.add_connection(tp, "sensor_msgs/msg/PointCloud2", typestore=ts) for tp in topics]
+        for i in range(len(k)):
+            t = t0_ns + i * 100_000_000
+            for c in conns:
+                w.write(c, t, serialize(message(i, t), c.msgtype))
+    return out

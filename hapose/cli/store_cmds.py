@@ -12,10 +12,28 @@ from hapose.cli.common import handle_errors, human_bytes, setup_logging
 
 @handle_errors
 def preprocess(
-    kitti_root: Path = typer.Argument(..., help="KITTI odometry root (holding sequences/ and poses/)."),
+    drive: Path = typer.Argument(
+        ..., help="The drive: a KITTI odometry root (sequences/, poses/), a folder of .bin/.ply/.pcd scans, or a "
+        "ROS bag (.bag, or a ROS 2 bag folder).",
+    ),
     store: str = typer.Argument(..., help="Store to write: a directory or an fsspec URL."),
     sequences: str | None = typer.Option(
-        None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all."
+        None, "--sequences", "-s", help="KITTI: sequences, e.g. 00,07 or 00-10; default all."
+    ),
+    drive_format: str | None = typer.Option(
+        None, "--format", "-f", help="kitti, folder or rosbag (docs/drives.md); default: told from the layout."
+    ),
+    name: str | None = typer.Option(
+        None, "--name", help="folder, rosbag: the two-digit sequence name the drive is stored under (default 00)."
+    ),
+    topic: str | None = typer.Option(
+        None, "--topic", help="rosbag: the PointCloud2 topic (needed when the bag has several)."
+    ),
+    timestamps: Path | None = typer.Option(
+        None, "--timestamps", help="folder: one timestamp (s) per scan; default DRIVE/times.txt if present, else 10 Hz."
+    ),
+    gt: Path | None = typer.Option(
+        None, "--gt", help="folder, rosbag: ground-truth poses, KITTI or TUM rows; default DRIVE/poses.txt if present."
     ),
     config: str = typer.Option(
         "fast", "--config", "-c",
@@ -36,14 +54,15 @@ def preprocess(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
-    """Preprocess KITTI drives into a chunked zarr store (resumable, parallel)."""
+    """Preprocess drives (KITTI, point cloud folders, ROS bags) into a chunked zarr store (resumable, parallel)."""
     from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess.config import load_preprocess_config
 
     setup_logging(verbose)
     cfg = load_preprocess_config(config)
+    options = {"format": drive_format, "name": name, "topic": topic, "timestamps": timestamps, "gt": gt}
     report = run_preprocess(
-        kitti_root,
+        drive,
         store,
         config=cfg,
         sequences=sequences,
@@ -52,9 +71,10 @@ def preprocess(
         overwrite=overwrite,
         skip_bad_scans=skip_bad_scans,
         progress=not quiet,
+        drive_options={k: v for k, v in options.items() if v is not None},
     )
-    for name, info in report.sequences.items():
-        typer.echo(f"sequence {name}: {info['num_scans']} scans, {info['status']}")
+    for seq_name, info in report.sequences.items():
+        typer.echo(f"sequence {seq_name}: {info['num_scans']} scans, {info['status']}")
     if report.scans_written:
         typer.echo(
             f"wrote {report.scans_written} scans to {store} in {report.seconds:.1f} s "
@@ -120,6 +140,14 @@ def inspect(
             typer.echo("")
         for name, frame, why in reasons:
             typer.echo(f"missing   {name} frame {int(frame):06d}: {why}")
+        sources = [s for s in info["sequences"] if s.get("source", "kitti-odometry") != "kitti-odometry"
+                   or s.get("assumed")]
+        if sources:
+            typer.echo("")
+        for s in sources:
+            typer.echo(f"source    {s['name']}: {s['source']}")
+            for what, how in s.get("assumed", {}).items():
+                typer.echo(f"assumed   {s['name']} {what}: {how}")
     damaged = [s["damaged"] for s in info["sequences"] if s.get("damaged")]
     if damaged:
         from hapose.errors import IntegrityError

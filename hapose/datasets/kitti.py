@@ -103,9 +103,24 @@ class KittiSequence:
     def sequence_dir(self) -> Path:
         return self.root / "sequences" / self.name
 
+    #: What :func:`hapose.datasets.open_drive` gives of every format: the source's name, what was
+    #: assumed for lack of a file (nothing, here), whether KITTI's vertical-angle fix applies
+    #: (this is KITTI's own data) and whether scans may be read in any order at no cost.
+    source = "kitti-odometry"
+    kitti_correction = True
+    random_access = True
+
+    @property
+    def assumed(self) -> dict[str, str]:
+        return {}
+
     def load_scan(self, index: int) -> np.ndarray:
         """Read scan ``index`` (0-based position, not frame id) as ``(N, 4)`` float32 x y z r."""
         return load_scan(self.scan_paths[index])
+
+    def scan_origin(self, index: int) -> str:
+        """Where scan ``index`` comes from, for messages."""
+        return str(self.scan_paths[index])
 
 
 def load_scan(path: Path | str) -> np.ndarray:

@@ -1,8 +1,11 @@
-"""``hapose preprocess``: KITTI drives -> the zarr store, in parallel with dask.
+"""``hapose preprocess``: drives (KITTI, point cloud folders, ROS bags) -> the zarr store, in
+parallel with dask.
 
-One dask task per scan (read through pykitti, run the steps) and one task per shard that writes
-the shard's scans once they are all computed; the driver only plans, tracks progress and marks
-sequences complete. The store's bytes do not depend on the number of workers or on the order in
+One dask task per scan (read, run the steps) and one task per shard that writes the shard's scans
+once they are all computed; the driver only plans, tracks progress and marks sequences complete.
+KITTI scans are read by the workers; the scans of other formats are read by the driver, in order
+(a bag reads sequentially), and handed to the workers a few shards ahead of the writes, so memory
+stays bounded on a drive of any length. The store's bytes do not depend on the number of workers or on the order in
 which tasks finish: every random choice is seeded by the scan's frame id.
 
 A scan left with fewer than ``padding.min_points`` points is an error, or with ``skip_bad_scans``
@@ -23,7 +26,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hapose.datasets.kitti import KittiSequence, load_scan, open_kitti
+from hapose.datasets import open_drive
+from hapose.datasets.kitti import KittiSequence, load_scan
 from hapose.errors import CorruptScanError
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
@@ -62,6 +66,8 @@ class PreprocessReport:
 
 
 UNUSABLE_ADVICE = "check the scan against the KITTI archive, or pass --skip-bad-scans to record it as missing"
+#: The same for a drive of another format (:mod:`hapose.datasets.drives`).
+UNUSABLE_ADVICE_OTHER = "check the scan in its drive, or pass --skip-bad-scans to record it as missing"
 
 
 @dataclass(frozen=True)
@@ -80,12 +86,18 @@ def process_scan(path: str, frame_id: int, config: PreprocessConfig) -> ScanResu
     Open3D parallelises with TBB, which ignores ``OMP_NUM_THREADS``; the parallelism here comes
     from the dask workers, so each task keeps Open3D to one thread instead of oversubscribing.
     """
+    return process_points(load_scan(path), path, frame_id, config)
+
+
+def process_points(raw, origin: str, frame_id: int, config: PreprocessConfig) -> ScanResult | UnusableScan:
+    """Worker task: preprocess one scan read by the driver, ``(N, 4)`` float32 x y z reflectance
+    (``origin`` names it in messages); see :func:`process_scan`."""
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)
-    result = preprocess_scan(load_scan(path), frame_id, config)
+    result = preprocess_scan(raw, frame_id, config)
     problem = too_few_points(result, config)
-    return result if problem is None else UnusableScan(f"{path} {problem}")
+    return result if problem is None else UnusableScan(f"{origin} {problem}")
 
 
 @dataclass(frozen=True)
@@ -210,7 +222,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         dask_log.setLevel(level)
 
 
-def _meta(seq: KittiSequence) -> SequenceMeta:
+def _meta(seq, config: PreprocessConfig) -> SequenceMeta:
     return SequenceMeta(
         name=seq.name,
         frame_ids=seq.frame_ids,
@@ -220,11 +232,23 @@ def _meta(seq: KittiSequence) -> SequenceMeta:
         source_fingerprint=seq.fingerprint,
         missing=tuple(sorted(seq.bad_scans)),
         missing_reasons=dict(seq.bad_scans),
+        source=seq.source,
+        assumed=dict(seq.assumed),
+        kitti_vertical_angle=config.correction.kitti_vertical_angle and seq.kitti_correction,
     )
 
 
+def sequence_config(seq, config: PreprocessConfig) -> PreprocessConfig:
+    """The steps a sequence's scans go through: ``config``, without KITTI's vertical-angle fix
+    for a drive that is not KITTI's own data (:attr:`hapose.datasets.DriveSequence.kitti_correction`)."""
+    if seq.kitti_correction or not config.correction.kitti_vertical_angle:
+        return config
+    correction = config.correction.model_copy(update={"kitti_vertical_angle": False})
+    return config.model_copy(update={"correction": correction})
+
+
 def run_preprocess(
-    kitti_root: str | Path,
+    drive: str | Path,
     store: str | Path,
     *,
     config: PreprocessConfig,
@@ -235,14 +259,15 @@ def run_preprocess(
     skip_bad_scans: bool = False,
     progress: bool = True,
     client=None,
+    drive_options: dict | None = None,
 ) -> PreprocessReport:
-    """Preprocess KITTI sequences into a store, resuming whatever an earlier run left unfinished.
+    """Preprocess a drive's sequences into a store, resuming whatever an earlier run left unfinished.
 
     Args:
-        kitti_root: the KITTI odometry root.
+        drive: a KITTI odometry root, or a drive of another format (:func:`hapose.datasets.open_drive`).
         store: the store path or fsspec URL.
         config: the preprocessing parameters; a store keeps the one it was created with.
-        sequences: names or a selection string (``"00,07"``, ``"00-10"``); ``None`` for all.
+        sequences: KITTI: names or a selection string (``"00,07"``, ``"00-10"``); ``None`` for all.
         workers: local dask workers (default: all cores); ignored with ``scheduler`` or ``client``.
         scheduler: address of an existing dask.distributed scheduler.
         overwrite: replace a store of another config instead of refusing.
@@ -250,6 +275,8 @@ def run_preprocess(
             ``padding.min_points`` points, as missing instead of failing.
         progress: show a progress bar.
         client: an existing ``distributed.Client`` to use (benchmarks, tests).
+        drive_options: :func:`~hapose.datasets.open_drive`'s other arguments (``format``, ``name``,
+            ``topic``, ``timestamps``, ``gt``).
 
     Raises:
         HaposeError: bad input (dataset, config/store mismatch, a folder that is not a hapose
@@ -257,7 +284,7 @@ def run_preprocess(
             unusable while preprocessing (``CorruptScanError``) stops the run with its sequence
             incomplete, to be resumed.
     """
-    drives = open_kitti(kitti_root, sequences, skip_bad_scans=skip_bad_scans)
+    drives = open_drive(drive, sequences=sequences, skip_bad_scans=skip_bad_scans, **(drive_options or {}))
     # The writer holds the store's lock until the end of the run, errors and Ctrl-C included.
     with StoreWriter(store, config, overwrite=overwrite) as writer:
         return _write(drives, writer, store, config, workers, scheduler, skip_bad_scans, progress, client)
@@ -273,7 +300,7 @@ def _write(drives, writer: StoreWriter, store, config: PreprocessConfig, workers
     plan: dict[str, list[int]] = {}
     for seq in drives:
         already = writer.sequences.get(seq.name)
-        pending = writer.plan_sequence(_meta(seq))
+        pending = writer.plan_sequence(_meta(seq, config))
         plan[seq.name] = pending
         status = "skipped" if not pending else ("resumed" if already is not None else "written")
         report.sequences[seq.name] = {"num_scans": len(seq), "scans_written": 0, "status": status}
@@ -318,27 +345,59 @@ def _run_tasks(
     scan_keys: set[str] = set()
     shard_of: dict[str, tuple[str, list]] = {}
     left = defaultdict(int)
+    for seq, _ in todo:
+        left[seq.name] += 1
+    configs = {seq.name: sequence_config(seq, config) for seq, _ in todo}
+    kinds = {seq.name: seq for seq, _ in todo}
     futures = []
-    for seq, k in todo:
+    pending = as_completed()
+    queue = iter(todo)
+    # Scans the driver reads are handed over this many shards ahead of the writes, so a bag of any
+    # length never sits in memory whole; KITTI's workers read their own files, all submitted at once.
+    ahead = 2 * max(report.workers, 1) + 2
+    in_flight = 0
+
+    def submit_shard(seq, k: int) -> None:
         start, stop = shard_bounds(k, len(seq), S)
-        scans = []
+        cfg = configs[seq.name]
+        scans: list = []
         for i in range(start, stop):
             if i in seq.bad_scans:
                 scans.append(None)
                 continue
-            f = client.submit(process_scan, str(seq.scan_paths[i]), int(seq.frame_ids[i]), config, pure=False)
+            if isinstance(seq, KittiSequence):
+                f = client.submit(process_scan, str(seq.scan_paths[i]), int(seq.frame_ids[i]), cfg, pure=False)
+            else:
+                try:
+                    raw = seq.load_scan(i)
+                except CorruptScanError as exc:
+                    if not skip_bad_scans:
+                        raise
+                    scans.append(UnusableScan(str(exc).split("; ")[0]))
+                    continue
+                f = client.submit(process_points, raw, seq.scan_origin(i), int(seq.frame_ids[i]), cfg, pure=False)
             scan_keys.add(f.key)
             scans.append(f)
             futures.append(f)
+            pending.add(f)
         w = client.submit(store_shard, location, seq.name, k, S, len(seq), skip_bad_scans, *scans, pure=False)
         shard_of[w.key] = (seq.name, scans)
-        left[seq.name] += 1
         futures.append(w)
-        bar.update(sum(1 for s in scans if s is None))
+        pending.add(w)
+        bar.update(sum(1 for s in scans if s is None or isinstance(s, UnusableScan)))
+
+    def top_up() -> None:
+        nonlocal in_flight
+        for seq, k in queue:
+            submit_shard(seq, k)
+            in_flight += 1
+            if not isinstance(seq, KittiSequence) and in_flight >= ahead:
+                return
 
     totals = dict.fromkeys(STEPS, 0.0)
     try:
-        for fut in as_completed(futures):
+        top_up()
+        for fut in pending:
             if fut.status == "error":
                 fut.result()  # re-raises the worker's exception here
             if fut.key in scan_keys:
@@ -347,7 +406,8 @@ def _run_tasks(
             name, scans = shard_of.pop(fut.key)
             outcome = fut.result()
             if not outcome.written:
-                raise CorruptScanError(f"{outcome.unusable[min(outcome.unusable)]}; {UNUSABLE_ADVICE}")
+                advice = UNUSABLE_ADVICE if isinstance(kinds[name], KittiSequence) else UNUSABLE_ADVICE_OTHER
+                raise CorruptScanError(f"{outcome.unusable[min(outcome.unusable)]}; {advice}")
             for step, sec in outcome.seconds.items():
                 totals[step] += sec
             writer.record_missing(name, outcome.unusable)
@@ -355,6 +415,8 @@ def _run_tasks(
             report.scans_written += n
             report.sequences[name]["scans_written"] += n
             scans.clear()  # release the scans' results on the workers
+            in_flight -= 1
+            top_up()
             left[name] -= 1
             if left[name] == 0:
                 writer.finish_sequence(name)

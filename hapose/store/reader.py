@@ -424,6 +424,8 @@ class PoseStore:
                     "num_scans": s.num_scans,
                     "missing_frames": s.entry.get("missing_frames", []),
                     "missing_reasons": s.entry.get("missing_reasons", {}),
+                    "source": s.entry.get("source", "kitti-odometry"),
+                    "assumed": s.entry.get("assumed", {}),
                     "has_gt": s.has_gt,
                     "mean_points": float(nvalid[ok].mean()) if ok.any() else 0.0,
                     "bytes_uncompressed": int(raw),

@@ -52,7 +52,11 @@ class SequenceMeta:
         source_fingerprint: identity of the source files.
         missing: 0-based indices of scans skipped as bad.
         missing_reasons: index -> why, for the ``missing`` scans (one line naming the file).
-        source: where the sequence comes from (``"kitti-odometry"``).
+        source: where the sequence comes from (``"kitti-odometry"``, ``"point-cloud-folder"``,
+            ``"rosbag"``).
+        assumed: what was assumed for lack of a source file (``T_cam0_velo``, ``timestamps``) -> how.
+        kitti_vertical_angle: whether KITTI's vertical-angle fix was applied to its scans (the
+            config's, for KITTI's own data only).
     """
 
     name: str
@@ -64,6 +68,8 @@ class SequenceMeta:
     missing: tuple[int, ...] = field(default_factory=tuple)
     missing_reasons: dict[int, str] = field(default_factory=dict)
     source: str = "kitti-odometry"
+    assumed: dict[str, str] = field(default_factory=dict)
+    kitti_vertical_angle: bool | None = None
 
     @property
     def num_scans(self) -> int:
@@ -329,6 +335,8 @@ class StoreWriter:
                 "num_scans": meta.num_scans,
                 "source": meta.source,
                 "source_fingerprint": meta.source_fingerprint,
+                **({"assumed": dict(meta.assumed)} if meta.assumed else {}),
+                **({} if meta.kitti_vertical_angle is None else {"kitti_vertical_angle": meta.kitti_vertical_angle}),
                 "has_gt": meta.poses_velo is not None,
                 "missing_frames": [int(meta.frame_ids[i]) for i in meta.missing],
                 "missing_reasons": {

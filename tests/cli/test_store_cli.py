@@ -107,7 +107,15 @@ def test_inspect_missing_store(tmp_path):
 def test_unknown_preset_and_bad_sequences(tiny_kitti, tmp_path):
     r = invoke("preprocess", tiny_kitti, tmp_path / "s", "--config", "nosuch")
     assert r.exit_code == 2
-    assert r.stderr.startswith("error: nosuch is neither a YAML file nor a preset; presets: ")
+    assert r.stderr == (
+        "error: nosuch is neither a YAML file nor a preprocessing preset; preprocessing presets: fast, paper, sim\n"
+    )
+    r = invoke("preprocess", tiny_kitti, tmp_path / "s", "--config", "cpu-paper")
+    assert r.exit_code == 2
+    assert r.stderr == (
+        "error: cpu-paper is a training preset ('hapose train --preset cpu-paper'), not a preprocessing one; "
+        "preprocessing presets: fast, paper, sim\n"
+    )
     r = invoke("preprocess", tiny_kitti, tmp_path / "s", "--sequences", "0x")
     assert r.exit_code == 2
     assert r.stderr == (
@@ -120,8 +128,10 @@ def test_missing_kitti_root(tmp_path):
     r = invoke("preprocess", tmp_path / "nokitti", tmp_path / "s")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'nokitti'} does not exist; "
-        "expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
+        f"error: {tmp_path / 'nokitti'} does not exist; expected a drive: kitti (the KITTI odometry layout, "
+        "ROOT/sequences/XX/velodyne/NNNNNN.bin); folder (a folder of point clouds, one .bin, .ply or .pcd file a "
+        "scan); rosbag (a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml with .db3 or .mcap) with PointCloud2 "
+        "messages)\n"
     )
 
 
@@ -180,9 +190,8 @@ def test_kitti_root_that_is_a_file(tmp_path):
     root.write_bytes(b"PK")
     r = invoke("preprocess", root, _store_of(tmp_path))
     assert r.exit_code == 2
-    assert r.stderr == (
-        f"error: {root} is a file; expected the KITTI odometry root folder holding sequences/XX/velodyne/*.bin\n"
-    )
+    assert r.stderr.startswith(f"error: {root} is a file, not a drive hapose reads; it reads kitti (the KITTI ")
+    assert r.stderr.endswith("; name the format with --format\n") and r.stderr.count("\n") == 1
 
 
 def test_workers_above_the_cores_are_capped_with_one_warning(tiny_kitti, tmp_path, monkeypatch):

@@ -1,0 +1,109 @@
+"""``hapose preprocess`` of drives that are not in the KITTI layout: a folder of scans and ROS bags
+give the store the KITTI layout of the same scans gives (KITTI's vertical-angle fix aside, which
+belongs to KITTI's own data), and record what they assumed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from drives import write_bag, write_cloud_folder
+from typer.testing import CliRunner
+
+from hapose.cli.app import app
+from hapose.pipelines.preprocess import run_preprocess
+from hapose.preprocess import load_preprocess_config
+from hapose.store import PoseStore
+
+FRAMES = 10
+
+
+@pytest.fixture(scope="module")
+def sim_root(tmp_path_factory) -> Path:
+    from hapose.datasets.sim import simulate_sequence
+
+    root = tmp_path_factory.mktemp("sim") / "kitti"
+    simulate_sequence(root, "00", num_frames=FRAMES, seed=6)
+    return root
+
+
+@pytest.fixture(scope="module")
+def kitti_store(sim_root, dask_client, tmp_path_factory) -> Path:
+    """The KITTI layout through the sim preset: the fast preset without the vertical-angle fix."""
+    loc = tmp_path_factory.mktemp("store") / "kitti.zarr"
+    run_preprocess(sim_root, loc, config=load_preprocess_config("sim"), client=dask_client, progress=False)
+    return loc
+
+
+def _points(loc: Path, name: str = "00") -> list[np.ndarray]:
+    seq = PoseStore(loc).sequence(name)
+    return [seq.scan(i) for i in range(seq.num_scans)]
+
+
+def test_folder_with_the_fast_preset_equals_the_kitti_layout_without_the_fix(sim_root, kitti_store, dask_client,
+                                                                              tmp_path):
+    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".bin")
+    loc = tmp_path / "folder.zarr"
+    run_preprocess(folder, loc, config=load_preprocess_config("fast"), client=dask_client, progress=False,
+                   drive_options={"name": "04"})
+    for got, want in zip(_points(loc, "04"), _points(kitti_store), strict=True):
+        np.testing.assert_array_equal(got, want)
+    ps = PoseStore(loc)
+    entry = ps.attrs["sequences"]["04"]
+    assert (entry["source"], entry["kitti_vertical_angle"]) == ("point-cloud-folder", False)
+    assert entry["assumed"] == {"T_cam0_velo": "identity: no calib.txt, the scans are taken as in the sensor frame"}
+    assert PoseStore(kitti_store).attrs["sequences"]["00"]["kitti_vertical_angle"] is False
+    np.testing.assert_allclose(ps.sequence("04").poses_velo, PoseStore(kitti_store).sequence("00").poses_velo,
+                               atol=1e-9)
+    assert ps.verify() == {"04": FRAMES}
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2-mcap"])
+def test_bag_gives_the_kitti_layouts_geometry(sim_root, kitti_store, dask_client, tmp_path, kind, monkeypatch):
+    from hapose.datasets.drives import BagScans
+
+    bag = write_bag(sim_root, tmp_path / ("drive.bag" if kind == "ros1" else "drive"), kind)
+    reads = []
+    original = BagScans.load
+    monkeypatch.setattr(BagScans, "load", lambda self, i: reads.append(i) or original(self, i))
+    loc = tmp_path / "bag.zarr"
+    run_preprocess(bag, loc, config=load_preprocess_config("sim"), client=dask_client, progress=False)
+    assert reads == list(range(FRAMES))  # once each, in order: the bag is read sequentially
+    for got, want in zip(_points(loc), _points(kitti_store), strict=True):
+        # the same geometry; the bag's intensity is not read (kiss-icp's loader gives x y z), so reflectance is 0
+        np.testing.assert_array_equal(got[:, :6], want[:, :6])
+        assert not got[:, 6].any()
+    np.testing.assert_allclose(np.diff(PoseStore(loc).sequence("00").array("timestamps")), 0.1, atol=1e-6)
+
+
+def test_cli_preprocess_and_inspect_a_bag(sim_root, tmp_path):
+    bag = write_bag(sim_root, tmp_path / "two.bag", "ros1", topics=("/front", "/top"))
+    runner = CliRunner()
+    out = tmp_path / "s.zarr"
+    r = runner.invoke(app, ["preprocess", str(bag), str(out), "-q", "--workers", "1"])
+    assert r.exit_code == 2
+    assert r.output == (f"error: {bag} has 2 sensor_msgs/msg/PointCloud2 topics (/front, /top); name one with "
+                        "--topic\n")
+    assert not out.exists()
+    r = runner.invoke(app, ["preprocess", str(bag), str(out), "-q", "--workers", "1", "--topic", "/top", "--name",
+                            "12", "--config", "sim"])
+    assert r.exit_code == 0, r.output
+    assert f"sequence 12: {FRAMES} scans, written" in r.output
+    r = runner.invoke(app, ["inspect", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "source    12: rosbag\n" in r.output
+    assert ("assumed   12 T_cam0_velo: identity: a bag carries no calibration here, the scans are taken as in the "
+            "sensor frame\n") in r.output
+
+
+def test_cli_preprocess_option_errors(sim_root, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "s.zarr"
+    r = runner.invoke(app, ["preprocess", str(sim_root), str(out), "--topic", "/points"])
+    assert (r.exit_code, r.output) == (2, f"error: --topic does not apply to a kitti drive ({sim_root})\n")
+    (tmp_path / "empty").mkdir()
+    r = runner.invoke(app, ["preprocess", str(tmp_path / "empty"), str(out)])
+    assert r.exit_code == 2
+    assert r.output.startswith(f"error: {tmp_path / 'empty'} is not a drive hapose reads; it reads kitti (")
+    assert not out.exists()
