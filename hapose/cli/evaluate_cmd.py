@@ -12,9 +12,12 @@ from hapose.cli.common import handle_errors, setup_logging
 @handle_errors
 def evaluate(
     gt_dir: Path = typer.Argument(
-        ..., help="GT: a folder of KITTI pose files XX.txt, or a KITTI root holding poses/XX.txt."
+        ..., help="GT: a folder of trajectory files (KITTI XX.txt, XX.kitti, XX_poses_kitti.txt; TUM XX.tum, "
+        "XX_poses_tum.txt), or a KITTI root holding poses/XX.txt."
     ),
-    est_dir: Path = typer.Argument(..., help="Estimates: a folder of XX.txt (as 'hapose predict' writes)."),
+    est_dir: Path = typer.Argument(
+        ..., help="Estimates: a folder of trajectory files, named as for GT_DIR (as 'hapose predict' writes)."
+    ),
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all present in both."
     ),
@@ -25,15 +28,23 @@ def evaluate(
     num_windows: int = typer.Option(
         100, "--num-windows", "-K", help="Windows per sequence, spread evenly (fewer when short)."
     ),
-    json_path: Path | None = typer.Option(None, "--json", help="Write the full report as JSON to this file."),
+    pose_format: str = typer.Option(
+        "auto", "--format",
+        help="auto, kitti or tum: which file to read where a folder holds a sequence in both formats (as kiss-icp "
+        "writes); auto reads KITTI.",
+    ),
+    json_path: Path | None = typer.Option(
+        None, "--json", help="Write the full report as JSON to this file; - writes it to stdout (the table to stderr)."
+    ),
     plots: Path | None = typer.Option(None, "--plots", help="Write XX_top.png and XX_errors.png into this folder."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
     """Evaluate estimated trajectories against KITTI GT: window APE, whole-sequence APE/RPE, t_rel/r_rel."""
-    from hapose.eval.report import render_table
+    from hapose.eval.report import render_table, report_json
     from hapose.pipelines.evaluate import run_evaluate
 
     setup_logging(verbose)
+    to_stdout = json_path is not None and str(json_path) == "-"
     report = run_evaluate(
         gt_dir,
         est_dir,
@@ -41,13 +52,17 @@ def evaluate(
         protocol=protocol,
         window=window,
         num_windows=num_windows,
-        json_path=json_path,
+        json_path=None if to_stdout else json_path,
         plots_dir=plots,
+        pose_format=pose_format,
     )
-    typer.echo(render_table(report))
+    # With --json - stdout holds the JSON alone (for a pipe into jq), the rest goes to stderr.
+    typer.echo(render_table(report), err=to_stdout)
     for note in report.notes:
-        typer.echo(f"note: {note}")
+        typer.echo(f"note: {note}", err=to_stdout)
     if report.json_path:
         typer.echo(f"wrote {report.json_path}")
     if report.plot_paths:
-        typer.echo(f"wrote {len(report.plot_paths)} plots to {plots}")
+        typer.echo(f"wrote {len(report.plot_paths)} plots to {plots}", err=to_stdout)
+    if to_stdout:
+        typer.echo(report_json(report), nl=False)

@@ -14,7 +14,9 @@ def predict(
     store: str = typer.Argument(
         ..., help="Store written by 'hapose preprocess' (with its default preset for the bundled model)."
     ),
-    out_dir: Path = typer.Argument(..., help="Folder for XX.txt (KITTI format) and run.json."),
+    out_dir: Path = typer.Argument(
+        ..., help="Folder for XX.txt (KITTI format; XX.tum with --format tum) and run.json."
+    ),
     checkpoint: Path | None = typer.Option(
         None, "--checkpoint", "-c",
         help="Checkpoint written by 'hapose train' (e.g. RUN_DIR/checkpoints/last.pt); default the bundled model "
@@ -41,9 +43,12 @@ def predict(
         help="none (the network alone) or icp (point-to-plane ICP between nearby scans from the network's poses, "
         "then one pose graph over the drive).",
     ),
+    pose_format: str = typer.Option(
+        "kitti", "--format", help="kitti (XX.txt) or tum (XX.tum, with the scans' timestamps); the same poses."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
-    """Predict whole-drive trajectories in KITTI format from a store (with the bundled model, or --checkpoint)."""
+    """Predict whole-drive trajectories (KITTI or TUM files) from a store (with the bundled model, or --checkpoint)."""
     from hapose.datasets.kitti import parse_sequences
     from hapose.errors import ConfigError
     from hapose.pipelines.predict import PredictConfig, run_predict
@@ -64,11 +69,12 @@ def predict(
         progress=not quiet,
         allow_config_mismatch=allow_config_mismatch,
         skip_bad_scans=skip_bad_scans,
+        pose_format=pose_format,
     )
     for name, info in report.sequences.items():
         typer.echo(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "
-            f"{info['scans_per_second']:.1f} scans/s -> {out_dir / (name + '.txt')}"
+            f"{info['scans_per_second']:.1f} scans/s -> {report.paths[name]}"
         )
     typer.echo(
         f"predicted {report.scans} scans in {report.seconds:.1f} s ({report.scans_per_second:.1f} scans/s); "

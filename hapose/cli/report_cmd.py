@@ -35,7 +35,9 @@ def render(
     start: int = typer.Option(..., "--start", help="Index of the window's first scan."),
     window: int = typer.Option(10, "--window", "-W", help="Scans in the window."),
     poses: list[str] | None = typer.Option(
-        None, "--poses", "-p", help="NAME=DIR: a panel aligned with DIR/XX.txt (or a pose file); repeat for more."),
+        None, "--poses", "-p",
+        help="NAME=DIR: a panel aligned with DIR's trajectory of the sequence (XX.txt, XX.tum, ... as "
+        "'hapose evaluate' reads them), or with one pose file; repeat for more."),
     out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
     max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),

@@ -1,8 +1,9 @@
 """``hapose render``: the seed paper's alignment figure for one window of a KITTI drive.
 
 Top views of the window's scans, one colour per scan: unaligned (each in its own frame), aligned
-with each given trajectory (``NAME=DIR``, DIR holding ``XX.txt`` as ``hapose predict`` and
-``hapose baseline`` write, or a KITTI pose file), and aligned with the GT when the KITTI root has
+with each given trajectory (``NAME=DIR``, DIR holding ``XX.txt`` or ``XX.tum`` as ``hapose predict``
+and ``hapose baseline`` write, or another name of :mod:`hapose.trajectories.files`; or a pose
+file, TUM when named ``*.tum`` or ``*_tum.txt``, else KITTI), and aligned with the GT when the KITTI root has
 it. Every trajectory is re-anchored at the window's first scan, so the panels share its frame.
 """
 
@@ -41,17 +42,14 @@ def parse_pose_specs(specs: list[str]) -> list[tuple[str, Path]]:
         name, sep, path = spec.partition("=")
         if not sep or not name.strip() or not path.strip():
             raise ConfigError(
-                f"--poses {spec!r}: expected NAME=DIR, a panel name and a folder of XX.txt (or a KITTI pose file)"
+                f"--poses {spec!r}: expected NAME=DIR, a panel name and a folder of trajectory files XX.txt or XX.tum "
+                "(or one pose file)"
             )
         name = name.strip()
         if any(n == name for n, _ in out):
             raise ConfigError(f"--poses: the name {name!r} is given twice; give each trajectory its own name")
         out.append((name, Path(path.strip())))
     return out
-
-
-def _pose_file(path: Path, sequence: str) -> Path:
-    return path / f"{sequence}.txt" if path.is_dir() else path
 
 
 def run_render(
@@ -90,8 +88,9 @@ def run_render(
     from hapose.eval.plots import plot_alignment, pyplot
     from hapose.preprocess.steps import crop_range, voxel_downsample
     from hapose.trajectories import (
+        find_trajectory_file,
         kitti_camera_to_velo,
-        read_kitti_poses,
+        read_trajectory,
         velo_to_kitti_camera,
     )
 
@@ -117,8 +116,8 @@ def run_render(
 
     trajectories: list[tuple[str, np.ndarray]] = []
     for name, path in specs:
-        file = _pose_file(path, seq.name)
-        T_cam = read_kitti_poses(file)
+        file = find_trajectory_file(path, seq.name) if path.is_dir() else path
+        T_cam, _ = read_trajectory(file)
         if len(T_cam) != F:
             raise InvalidDatasetError(
                 f"{file} has {len(T_cam)} poses but sequence {seq.name} holds {F} scans; "

@@ -1,7 +1,15 @@
-"""Trajectories on disk and in memory: KITTI-format pose files (validated reader, atomic writer),
-the window stitching and frame conversion shared by prediction and the baselines, and the run
-folder both write."""
+"""Trajectories on disk and in memory: KITTI pose files and TUM trajectory files (validated
+readers, atomic writers), the names they go by in a folder, the window stitching and frame
+conversion shared by prediction and the baselines, and the run folder both write."""
 
+from hapose.trajectories.files import (
+    FORMATS,
+    find_trajectory_file,
+    read_sequence_trajectory,
+    read_trajectory,
+    trajectory_file_name,
+    trajectory_files,
+)
 from hapose.trajectories.kitti_format import (
     read_kitti_poses,
     write_kitti_poses,
@@ -19,19 +27,28 @@ from hapose.trajectories.stitch import (
     velo_to_kitti_camera,
     window_starts,
 )
+from hapose.trajectories.tum_format import read_tum_poses, write_tum_poses
 
 __all__ = [
+    "FORMATS",
     "STITCHERS",
     "TrajectoryRun",
     "assemble_trajectory",
     "drive_trajectory",
+    "find_trajectory_file",
     "interpolate_missing",
     "kitti_camera_to_velo",
     "read_kitti_poses",
+    "read_sequence_trajectory",
+    "read_trajectory",
+    "read_tum_poses",
     "stitch_chain",
     "stitch_graph",
+    "trajectory_file_name",
+    "trajectory_files",
     "velo_to_kitti_camera",
     "window_starts",
     "write_kitti_poses",
     "write_text_atomic",
+    "write_tum_poses",
 ]

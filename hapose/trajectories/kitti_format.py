@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from pathlib import Path
 
@@ -37,8 +38,11 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
         if not parts:
             raise InvalidDatasetError(f"{path}:{lineno} is empty; KITTI pose files must have 12 entries per row")
         if len(parts) != 12:
+            hint = ""
+            if not rows and len(parts) == 8:
+                hint = f" (this looks like a TUM file: name it {renamed_for_hint(path, '.tum')})"
             raise InvalidDatasetError(
-                f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row"
+                f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row{hint}"
             )
         try:
             row = [float(x) for x in parts]
@@ -56,6 +60,13 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
     if bad.size:
         raise InvalidDatasetError(f"{path}:{int(bad[0]) + 1} is not a rigid transform (rotation not orthonormal)")
     return T
+
+
+def renamed_for_hint(path: Path, suffix: str) -> str:
+    """The name to suggest for ``path`` in the other format (suffix ``.tum`` or ``.txt``):
+    ``00_poses_kitti.txt`` -> ``00.tum``, ``est.txt`` -> ``est.tum``."""
+    m = re.fullmatch(r"(\d{2})(\..*|_poses_.*)", path.name)
+    return (m.group(1) if m else path.stem) + suffix
 
 
 def write_kitti_poses(path: str | Path, poses: np.ndarray) -> Path:

@@ -1,29 +1,35 @@
 """A trajectory run folder, as ``hapose predict`` and ``hapose baseline`` write it, so that
 ``hapose evaluate`` scores every method the same way.
 
-``OUT_DIR/XX.txt`` per sequence (KITTI format, camera-0 frame through the sequence's
-``T_cam0_velo``, identity first, written atomically) and ``OUT_DIR/run.json``: the method, its
-resolved parameters, its sources, per-sequence figures (``seconds_per_window`` among them) and
-the totals.
+``OUT_DIR/XX.txt`` per sequence (KITTI format; ``XX.tum`` in TUM format, with the scans'
+timestamps; camera-0 frame through the sequence's ``T_cam0_velo``, identity first, written
+atomically) and ``OUT_DIR/run.json``: the method, its resolved parameters, its sources, the
+format, per-sequence figures (``seconds_per_window`` among them) and the totals.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
 
 import hapose
 from hapose.errors import OutputError
+from hapose.trajectories.files import FORMATS, check_format, trajectory_file_name
 from hapose.trajectories.kitti_format import write_kitti_poses, write_text_atomic
 from hapose.trajectories.stitch import drive_trajectory
+from hapose.trajectories.tum_format import write_tum_poses
+
+logger = logging.getLogger(__name__)
 
 FRAME = "KITTI camera 0: T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)"
 
 
-def make_output_dir(out_dir: Path) -> None:
-    """Create ``out_dir`` (and its parents) unless it is a folder already.
+def make_output_dir(out_dir: Path, files: str = "XX.txt") -> None:
+    """Create ``out_dir`` (and its parents) unless it is a folder already; ``files`` names what
+    goes there, for the message.
 
     Raises:
         OutputError: it, or a folder above it, is a file, or it cannot be created.
@@ -33,7 +39,7 @@ def make_output_dir(out_dir: Path) -> None:
             what = "a file" if p.is_file() else "not a folder"
             where = "" if p == out_dir else f" (in {out_dir})"
             raise OutputError(
-                f"{p} is {what}{where}; expected a folder for XX.txt and run.json: choose another OUT_DIR"
+                f"{p} is {what}{where}; expected a folder for {files} and run.json: choose another OUT_DIR"
             )
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -48,32 +54,50 @@ class TrajectoryRun:
         out_dir: the folder (created with its parents when missing; an existing one is written
             into, its other files left as they are).
         method: the method's name (``hapose``, ``kiss-icp``, ...).
+        pose_format: ``kitti`` (``XX.txt``) or ``tum`` (``XX.tum``, with the scans' timestamps);
+            the poses are the same.
 
     Raises:
+        ConfigError: an unknown format.
         OutputError: ``out_dir`` or a folder above it is a file, or it cannot be created.
     """
 
-    def __init__(self, out_dir: str | Path, method: str):
+    def __init__(self, out_dir: str | Path, method: str, pose_format: str = "kitti"):
+        self.pose_format = check_format(pose_format)
         self.out_dir = Path(out_dir)
-        make_output_dir(self.out_dir)
+        make_output_dir(self.out_dir, trajectory_file_name("XX", pose_format))
         self.method = method
         self.sequences: dict[str, dict] = {}
+        self.paths: dict[str, Path] = {}
         self.scans = 0
 
     def write_sequence(self, name: str, poses_velo: np.ndarray, valid: np.ndarray, timestamps: np.ndarray,
                        T_cam0_velo: np.ndarray, info: dict) -> Path:
-        """Write ``XX.txt`` from the valid scans' poses (missing ones interpolated in time,
-        :func:`~hapose.trajectories.stitch.drive_trajectory`) and keep ``info`` for run.json.
+        """Write ``XX.txt`` (or ``XX.tum``) from the valid scans' poses (missing ones
+        interpolated in time, :func:`~hapose.trajectories.stitch.drive_trajectory`) and keep
+        ``info`` for run.json. A sequence's file in the other format, left by an earlier run into
+        the same folder, is left as it is (hapose deletes nothing it may not have written):
+        ``hapose evaluate`` reads the format ``run.json`` names
+        (:func:`~hapose.trajectories.files.trajectory_files`).
 
         Args:
             poses_velo: ``(valid.sum(), 4, 4)`` ``T_velo0_veloi`` of the scans that took part.
             valid: ``(F,)``; timestamps: ``(F,)`` s; T_cam0_velo: the extrinsic.
             info: the sequence's figures (``num_scans``, ``windows``, ``seconds_per_window``, ...).
         """
-        path = write_kitti_poses(
-            self.out_dir / f"{name}.txt", drive_trajectory(poses_velo, valid, timestamps, T_cam0_velo)
-        )
+        T_world_cam0 = drive_trajectory(poses_velo, valid, timestamps, T_cam0_velo)
+        path = self.out_dir / trajectory_file_name(name, self.pose_format)
+        if self.pose_format == "tum":
+            write_tum_poses(path, timestamps, T_world_cam0)
+        else:
+            write_kitti_poses(path, T_world_cam0)
+        for other in FORMATS:
+            older = self.out_dir / trajectory_file_name(name, other)
+            if other != self.pose_format and older.is_file():
+                logger.info("%s, of an earlier run, is left as it is; run.json names %s as this run's format",
+                            older, self.pose_format)
         self.sequences[name] = info
+        self.paths[name] = path
         self.scans += len(valid)
         return path
 
@@ -89,6 +113,7 @@ class TrajectoryRun:
         record = {
             "hapose_version": hapose.__version__,
             "method": self.method,
+            "format": self.pose_format,
             **sources,
             "parameters": parameters,
             "sequences": self.sequences,

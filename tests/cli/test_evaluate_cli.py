@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from drives import chain
 from typer.testing import CliRunner
@@ -106,14 +107,16 @@ def test_missing_dirs(dirs, tmp_path):
     r = invoke("evaluate", tmp_path / "nope", est)
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'nope'} does not exist or is not a folder; GT_DIR must be a folder of KITTI pose "
-        "files XX.txt or a KITTI root holding poses/XX.txt\n"
+        f"error: {tmp_path / 'nope'} does not exist or is not a folder; GT_DIR must be a folder of trajectory "
+        "files (KITTI XX.txt, XX.kitti or XX_poses_kitti.txt, TUM XX.tum or XX_poses_tum.txt) or a KITTI root "
+        "holding poses/XX.txt\n"
     )
     r = invoke("evaluate", gt, tmp_path / "none")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'none'} does not exist or is not a folder; EST_DIR must be a folder of KITTI pose "
-        "files XX.txt, as `hapose predict` writes\n"
+        f"error: {tmp_path / 'none'} does not exist or is not a folder; EST_DIR must be a folder of trajectory "
+        "files (KITTI XX.txt, XX.kitti or XX_poses_kitti.txt, TUM XX.tum or XX_poses_tum.txt), as `hapose predict` "
+        "writes\n"
     )
 
 
@@ -121,7 +124,10 @@ def test_missing_sequence_lists_what_exists(dirs):
     gt, est = dirs
     r = invoke("evaluate", gt, est, "--sequences", "00,07")
     assert r.exit_code == 2
-    assert r.stderr == f"error: {gt}/07.txt does not exist; {gt} holds sequences 00; ask for those with --sequences\n"
+    assert r.stderr == (
+        f"error: {gt} holds no trajectory of sequence 07 (07.txt, 07.kitti, 07_poses_kitti.txt, 07.tum or "
+        "07_poses_tum.txt); it holds sequences 00; ask for those with --sequences\n"
+    )
 
 
 def test_bad_sequence_selection(dirs):
@@ -140,3 +146,38 @@ def test_trailing_blank_lines_in_estimate_and_gt(dirs):
     r = invoke("evaluate", gt, est)
     assert r.exit_code == 0, r.output
     assert r.stdout == plain.stdout
+
+
+def test_json_to_stdout(dirs, tmp_path):
+    gt, est = dirs
+    plain = invoke("evaluate", gt, est, "--protocol", "all")
+    r = invoke("evaluate", gt, est, "--protocol", "all", "--json", "-")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)  # stdout is the JSON alone
+    assert d["protocol"] == "all" and d["sequences"][0]["name"] == "00" and d["sequences"][0]["num_scans"] == 150
+    assert r.stderr == plain.stdout  # the table, on stderr
+    assert not (tmp_path / "-").exists() and not any(p.name == "-" for p in tmp_path.iterdir())
+
+
+def test_tum_estimates_and_a_bad_format(dirs, tmp_path):
+    from hapose.trajectories import read_kitti_poses, write_tum_poses
+
+    gt, est = dirs
+    kitti = invoke("evaluate", gt, est, "--json", "-")
+    tum = tmp_path / "tum"
+    write_tum_poses(tum / "00.tum", np.arange(150) * 0.1, read_kitti_poses(est / "00.txt"))
+    r = invoke("evaluate", gt, tum, "--json", "-")
+    assert r.exit_code == 0, r.output
+    a, b = json.loads(kitti.stdout)["sequences"][0], json.loads(r.stdout)["sequences"][0]
+    assert b["est_path"] == str(tum / "00.tum")
+    assert b["windows"]["count"] == 100 and b["windows"]["mean_translation_m"] > 0.01
+    assert b["windows"]["mean_translation_m"] == pytest.approx(a["windows"]["mean_translation_m"], rel=1e-9)
+    r = invoke("evaluate", gt, tum, "--format", "csv")
+    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected auto, kitti or tum\n")
+    (tum / "00.tum").rename(tum / "00.txt")
+    r = invoke("evaluate", gt, tum)
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {tum / '00.txt'}:1 has 8 numbers; KITTI pose files must have 12 entries per row (this looks like "
+        "a TUM file: name it 00.tum)\n"
+    )

@@ -58,6 +58,30 @@ def test_render_window(kitti_sample, drifting, tmp_path):
 
 
 @pytest.mark.kitti
+def test_tum_folders_and_files_are_read_as_evaluate_reads_them(kitti_sample, drifting, tmp_path):
+    from hapose.trajectories import write_tum_poses
+
+    folder, gt, est = drifting
+    times = np.arange(len(est)) * 0.1
+    write_tum_poses(tmp_path / "kiss" / "07_poses_tum.txt", times, est)
+    write_tum_poses(tmp_path / "one.tum", times, est)
+    r = invoke("render", kitti_sample, "-s", "07", "--start", 0, "--poses", f"kitti={folder}",
+               "--poses", f"kiss={tmp_path / 'kiss'}", "--poses", f"file={tmp_path / 'one.tum'}",
+               "--out", tmp_path / "x.png")
+    assert r.exit_code == 0, r.output
+    t, rot = window_ape(est[:10], gt[:10])
+    assert r.stdout.splitlines()[:3] == [f"{name}: window APE {t:.4f} m, {rot:.5f} rad"
+                                         for name in ("kitti", "kiss", "file")]
+    r = invoke("render", kitti_sample, "-s", "07", "--start", 0, "--poses", f"none={tmp_path}", "--out",
+               tmp_path / "y.png")
+    assert (r.exit_code, r.stderr) == (
+        2,
+        f"error: {tmp_path} holds no trajectory of sequence 07 (07.txt, 07.kitti, 07_poses_kitti.txt, 07.tum or "
+        "07_poses_tum.txt); it holds no trajectory file\n",
+    )
+
+
+@pytest.mark.kitti
 def test_bad_window_and_pose_file(kitti_sample, drifting, tmp_path):
     folder, gt, _ = drifting
     out = tmp_path / "x.png"
@@ -88,7 +112,8 @@ def test_bad_poses_spec(tmp_path, spec):
     r = invoke("render", tmp_path, "-s", "07", "--start", 0, "--poses", spec, "--out", tmp_path / "x.png")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: --poses {spec!r}: expected NAME=DIR, a panel name and a folder of XX.txt (or a KITTI pose file)\n"
+        f"error: --poses {spec!r}: expected NAME=DIR, a panel name and a folder of trajectory files XX.txt or "
+        "XX.tum (or one pose file)\n"
     )
 
 

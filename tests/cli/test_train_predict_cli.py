@@ -172,3 +172,41 @@ def test_predict_refuses_a_checkpoint_of_another_preprocessing(sample_store, che
     run = json.loads((out / "run.json").read_text())
     assert run["preprocess_check"] == "mismatch allowed"
     assert run["preprocess_mismatch"] == {"voxel.size": {"checkpoint": 0.2, "store": 0.4}}
+
+
+def test_predict_format_tum(kitti_sample, sample_store, checkpoint, tmp_path):
+    from hapose.trajectories import read_kitti_poses, read_tum_poses
+
+    out = tmp_path / "pred"
+    r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--quiet")
+    assert r.exit_code == 0, r.output
+    T_kitti = read_kitti_poses(out / "07.txt")
+    r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--format", "tum",
+               "--quiet")
+    assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[0].endswith(f" -> {out / '07.tum'}")
+    # 07.txt of the first run stays (hapose deletes nothing); run.json says 07.tum is this run's, and
+    # 'hapose evaluate' reads that one
+    assert sorted(p.name for p in out.iterdir()) == ["07.tum", "07.txt", "run.json"]
+    from hapose.trajectories.files import trajectory_files
+
+    assert trajectory_files(out) == {"07": out / "07.tum"}
+    times, T = read_tum_poses(out / "07.tum")
+    from hapose.store import PoseStore
+
+    np.testing.assert_allclose(times, PoseStore(sample_store).sequence("07").array("timestamps"), rtol=0, atol=1e-9)
+    # the store keeps times.txt's seconds to the microsecond (pykitti's timedelta)
+    np.testing.assert_allclose(times, np.loadtxt(kitti_sample / "sequences" / "07" / "times.txt"), rtol=0, atol=1e-6)
+    # The same poses: the network's rotations are orthonormal to float32 (4e-7 here); a quaternion
+    # holds the nearest rotation.
+    np.testing.assert_allclose(T, T_kitti, rtol=0, atol=1e-6)
+    assert json.loads((out / "run.json").read_text())["format"] == "tum"
+    r = invoke("evaluate", kitti_sample, out, "--json", "-")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["sequences"][0]["est_path"] == str(out / "07.tum")
+
+
+def test_predict_bad_format(tmp_path):
+    r = invoke("predict", tmp_path / "nostore", tmp_path / "pred", "--format", "csv", "--quiet")
+    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected kitti or tum\n")
+    assert not (tmp_path / "pred").exists()
