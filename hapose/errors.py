@@ -72,3 +72,7 @@ class DamagedScanError(IntegrityError):
 
 class StoreLockedError(StoreError):
     """Another process holds a store's write lock."""
+
+
+class MissingDependencyError(HaposeError, ImportError):
+    """An optional package that a chosen option needs is not installed (its extra names it)."""

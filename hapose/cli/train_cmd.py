@@ -15,10 +15,18 @@ def train(
     run_dir: Path = typer.Argument(..., help="Run folder: config.yaml, metrics.jsonl, checkpoints/."),
     preset: str = typer.Option("cpu", "--preset", "-p", help="Training preset: cpu, cpu-paper or paper."),
     config: str | None = typer.Option(None, "--config", "-c", help="YAML with model:/train: keys over the preset."),
+    set_options: list[str] | None = typer.Option(
+        None, "--set", metavar="KEY=VALUE",
+        help="One config key over the preset and --config, dotted, the value in YAML (train.lr=3e-4, "
+        "model.attention.point_heads=2, train.augment.strides=[1,2]); repeatable.",
+    ),
     steps: int | None = typer.Option(None, "--steps", min=1, help="Training steps (overrides the preset)."),
     val_sequences: str | None = typer.Option(None, "--val-sequences", help="Held-out sequences, e.g. 07 or 07,09."),
     resume: bool = typer.Option(False, "--resume", help="Continue RUN_DIR from its last checkpoint."),
     device: str | None = typer.Option(None, "--device", help="cpu or cuda (default: cuda when available)."),
+    tensorboard: bool = typer.Option(
+        False, "--tensorboard", help="Also write the metrics as TensorBoard events into RUN_DIR/tensorboard/."
+    ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Train the hierarchical-attention pose network on a store."""
@@ -36,8 +44,10 @@ def train(
         if device not in ("cpu", "cuda"):
             raise ConfigError(f"--device {device!r}: expected cpu or cuda")
         overrides["train"]["device"] = device
-    cfg = load_run_config(preset, config, overrides)
-    report = run_train(store, run_dir, cfg, resume=resume, progress=not quiet)
+    set_options = [item.strip() for item in set_options or []]
+    cfg = load_run_config(preset, config, overrides, set_options=set_options)
+    report = run_train(store, run_dir, cfg, resume=resume, progress=not quiet, set_options=set_options,
+                       tensorboard=tensorboard)
     typer.echo(
         f"trained {report.steps} steps in {report.seconds:.1f} s ({report.windows_per_second:.1f} windows/s), "
         f"final loss {report.final_loss:.4f}; checkpoint {run_dir / 'checkpoints' / 'last.pt'}"

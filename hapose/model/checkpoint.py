@@ -4,8 +4,9 @@ A checkpoint is a ``torch.save`` dict: ``format`` (``"hapose-checkpoint"``), ``f
 ``hapose_version``, ``config`` (the run's resolved ``model`` and ``train`` sections),
 ``store_fingerprint``, ``preprocess_config`` and ``channels`` (the training store's, which
 ``hapose predict`` compares with its store's; checkpoints written before they were recorded lack
-them), ``step``, ``model`` (the weights), ``ema`` (the weights' moving average, or None) and the
-trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rng``).
+them), ``set_options`` (the ``hapose train --set`` options of the run that wrote it; absent
+before they existed), ``step``, ``model`` (the weights), ``ema`` (the weights' moving average,
+or None) and the trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rng``).
 
 Version 1 (before the model config had sections) held a flat ``model`` config; reading
 translates it (:func:`hapose.model.config.from_flat_config`), and its weights load as they are.

@@ -122,10 +122,15 @@ class PreprocessConfig(StrictModel):
 
 
 def load_preprocess_config(name_or_path: str = "fast") -> PreprocessConfig:
-    """Read the ``preprocess`` section of a preset (``paper``, ``fast``) or YAML file."""
+    """Read the ``preprocess`` section of a preset (``paper``, ``fast``) or YAML file.
+
+    Raises:
+        ConfigError: a name that is no preprocessing preset (a training preset is named as one,
+            with the command it belongs to), an unknown key or a bad value.
+    """
     from hapose.config import load_section
 
-    return load_section(PreprocessConfig, name_or_path, section="preprocess")
+    return load_section(PreprocessConfig, name_or_path, section="preprocess", kind="preprocess")
 
 
 

@@ -11,6 +11,7 @@ import pytest
 import torch
 import yaml
 
+from hapose.config import PRESET_DIR
 from hapose.errors import ConfigError, HaposeError, StoreError
 from hapose.geometry import make_se3, rotation_about_axis
 from hapose.model import read_checkpoint
@@ -66,8 +67,21 @@ def test_presets():
     assert plain.model.model_dump(exclude={"extensions"}) == cpu.model.model_dump(exclude={"extensions"})
     assert plain.model.extensions == paper.model.extensions and plain.train.augment.speed == 0.0
     assert plain.train.model_dump(exclude={"augment"}) == cpu.train.model_dump(exclude={"augment"})
-    with pytest.raises(ConfigError, match="has no model and train sections; training presets: cpu, cpu-paper, paper"):
+    with pytest.raises(ConfigError) as exc:
         load_run_config("fast")
+    assert str(exc.value) == (
+        "fast is a preprocessing preset ('hapose preprocess --config fast'), not a training one; training presets: "
+        "cpu, cpu-paper, paper"
+    )
+    with pytest.raises(ConfigError) as exc:
+        load_run_config("nope")
+    assert str(exc.value) == (
+        "nope is neither a YAML file nor a training preset; training presets: cpu, cpu-paper, paper"
+    )
+    fast = PRESET_DIR / "fast.yaml"  # a file is read as it is: it lacks the sections
+    with pytest.raises(ConfigError) as exc:
+        load_run_config(str(fast))
+    assert str(exc.value) == f"{fast} has no model and train sections; training presets: cpu, cpu-paper, paper"
 
 
 def test_a_flat_model_config_is_read_as_sections_and_a_mixed_one_refused(tmp_path, caplog):

@@ -53,7 +53,15 @@ def test_presets_load_and_unknown_keys_fail(tmp_path):
     assert str(exc.value) == f"{bad}: crop: Value error, max_range must be larger than min_range"
     with pytest.raises(ConfigError) as exc:
         load_preprocess_config("nosuch")
-    assert str(exc.value) == "nosuch is neither a YAML file nor a preset; presets: cpu, cpu-paper, fast, paper, sim"
+    assert str(exc.value) == (
+        "nosuch is neither a YAML file nor a preprocessing preset; preprocessing presets: fast, paper, sim"
+    )
+    with pytest.raises(ConfigError) as exc:
+        load_preprocess_config("cpu")
+    assert str(exc.value) == (
+        "cpu is a training preset ('hapose train --preset cpu'), not a preprocessing one; preprocessing presets: "
+        "fast, paper, sim"
+    )
 
 
 def test_config_defaults_are_the_paper_preset():

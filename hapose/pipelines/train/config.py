@@ -5,12 +5,22 @@ from __future__ import annotations
 
 import copy
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import Field, ValidationError
 
-from hapose.config import StrictModel, load_yaml_mapping, resolve_preset, validation_error
+from hapose.config import (
+    StrictModel,
+    apply_set_options,
+    load_yaml_mapping,
+    parse_set_options,
+    preset_names,
+    resolve_preset,
+    set_option_error,
+    validation_error,
+)
 from hapose.errors import ConfigError
 from hapose.model.config import ModelConfig, flat_key_hint, from_flat_config, is_flat_config, is_mixed_config
 from hapose.model.loss import LossConfig
@@ -102,20 +112,49 @@ def _model_section(data: dict, source: str) -> dict:
     return {**data, "model": sections}
 
 
-def load_run_config(
-    preset: str = "cpu", config_file: str | Path | None = None, overrides: dict | None = None
-) -> RunConfig:
-    """The preset's ``model`` and ``train`` sections, then a YAML file's, then explicit overrides.
+def _flat_set_hint(key: str) -> str | None:
+    """For a ``--set`` key of the flat model config of earlier versions: where it is now."""
+    parts = key.split(".")
+    if len(parts) == 2 and parts[0] == "model":
+        hint = flat_key_hint({parts[1]: None})
+        return f"{hint} (the model config has sections; see docs/training.md)" if hint else None
+    return None
+
+
+def parse_run_set_options(set_options: Sequence[str]) -> list[tuple[tuple[str, ...], object]]:
+    """``--set`` options (``train.lr=3e-4``, ``model.attention.point_heads=2``) as key paths of
+    the ``model`` and ``train`` sections and their values (:func:`hapose.config.parse_set_options`).
 
     Raises:
-        ConfigError: a preset without those sections, an unknown key or a bad value, or a model
-            section that mixes the flat names of earlier versions with sections (a wholly flat
-            one, as in a run folder's config.yaml of those versions, is translated).
+        ConfigError: an item that is not ``KEY=VALUE``, a key that is no option (naming what its
+            section has, or the new place of a flat name of earlier versions), a value that is not YAML.
     """
-    path = resolve_preset(preset)
+    return parse_set_options(set_options, RunConfig, hint=_flat_set_hint)
+
+
+def load_run_config(
+    preset: str = "cpu",
+    config_file: str | Path | None = None,
+    overrides: dict | None = None,
+    set_options: Sequence[str] = (),
+) -> RunConfig:
+    """The preset's ``model`` and ``train`` sections, then a YAML file's, then ``--set``
+    options (``set_options``: ``KEY=VALUE``, see :func:`parse_run_set_options`), then explicit
+    overrides (``hapose train``'s ``--steps``, ``--val-sequences``, ``--device``).
+
+    Raises:
+        ConfigError: a name that is no training preset (a preprocessing preset is told where it
+            goes), a file without those sections, an unknown key or a bad value (a bad
+            ``--set`` named as such), or a model section that mixes the flat names of earlier
+            versions with sections (a wholly flat one, as in a run folder's config.yaml of those
+            versions, is translated).
+    """
+    path = resolve_preset(preset, "train")
     data = load_yaml_mapping(path)
     if "model" not in data or "train" not in data:
-        raise ConfigError(f"{path} has no model and train sections; training presets: cpu, cpu-paper, paper")
+        raise ConfigError(
+            f"{path} has no model and train sections; training presets: {', '.join(preset_names('train'))}"
+        )
     merged = {"model": data["model"], "train": data["train"]}
     sources = [str(path)]
     if config_file is not None:
@@ -125,9 +164,15 @@ def load_run_config(
             extra = {k: v for k, v in extra.items() if k in ("model", "train")}
         merged = _deep_merge(merged, _model_section(extra, str(cpath)))
         sources.append(str(cpath))
-    if overrides:
-        merged = _deep_merge(merged, overrides)
+    given = parse_run_set_options(set_options)
     try:
-        return RunConfig.model_validate(merged)
+        return RunConfig.model_validate(_deep_merge(apply_set_options(merged, given), overrides or {}))
     except ValidationError as exc:
+        if given:
+            try:
+                RunConfig.model_validate(_deep_merge(merged, overrides or {}))
+            except ValidationError:
+                pass  # the files' own error
+            else:
+                raise set_option_error(set_options, exc) from None
         raise validation_error(" + ".join(sources), exc) from None

@@ -1,4 +1,5 @@
-"""The hooks of a training run: moving average, metrics, progress, validation, checkpoints.
+"""The hooks of a training run: moving average, metrics, progress, validation, checkpoints,
+TensorBoard.
 
 Each does one thing after the steps it is due at; :func:`hapose.pipelines.train.run.run_train`
 puts them in order (moving average first, so validation and checkpoints see this step's).
@@ -8,8 +9,11 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+from hapose.config import flatten
+from hapose.errors import MissingDependencyError
 from hapose.pipelines.train.trainer import Hook
 
 
@@ -20,15 +24,19 @@ def due(step: int, every: int, last: int) -> bool:
 
 class MetricsLog:
     """``metrics.jsonl``: one JSON object a line, appended and flushed as it comes; a context
-    manager that closes the file."""
+    manager that closes the file. ``listeners`` receive each event once it is written (the
+    TensorBoard hook mirrors them)."""
 
     def __init__(self, path: Path):
         self.path = path
         self._file = path.open("a")
+        self.listeners: list[Callable[[dict], None]] = []
 
     def write(self, event: dict) -> None:
         self._file.write(json.dumps(event) + "\n")
         self._file.flush()
+        for listener in self.listeners:
+            listener(event)
 
     def __enter__(self) -> MetricsLog:
         return self
@@ -159,3 +167,51 @@ class CheckpointHook(Hook):
             state.update(hook.state_dict())
         write_checkpoint(self.directory / f"step_{step:07d}.pt", state)
         write_checkpoint(self.directory / "last.pt", state)
+
+
+TENSORBOARD_INSTALL = "pip install 'hapose[tensorboard]'"
+
+
+def require_tensorboard() -> None:
+    """Raise :class:`MissingDependencyError` when the optional ``tensorboard`` package is missing
+    (before a run starts, not at its first event)."""
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise MissingDependencyError(
+            f"--tensorboard needs the tensorboard package, which is not installed: {TENSORBOARD_INSTALL}"
+        ) from None
+
+
+class TensorBoardHook(Hook):
+    """Every event of ``metrics.jsonl`` also as TensorBoard scalars in ``directory``, which stays
+    the record (this is a view of it): ``train/loss``, ``train/lr``, ... at each ``train``
+    event's step, ``val/ape_t``, ``val/turning/ape_t``, ... at each validation's.
+
+    A resumed run appends a new events file and hides the events the interrupted run wrote after
+    the checkpoint it resumes from (TensorBoard's ``purge_step``), which ``metrics.jsonl`` keeps.
+    """
+
+    def __init__(self, log: MetricsLog, directory: Path):
+        require_tensorboard()
+        self.log, self.directory = log, Path(directory)
+        self.writer = None
+
+    def before_train(self) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        step = self.trainer.step
+        self.writer = SummaryWriter(str(self.directory), purge_step=step + 1 if step else None)
+        self.log.listeners.append(self.write)
+
+    def write(self, event: dict) -> None:
+        kind, step = event["event"], event["step"]
+        for key, value in flatten(event).items():
+            if key in ("event", "step") or isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            self.writer.add_scalar(f"{kind}/{key.replace('.', '/')}", value, step)
+
+    def after_train(self) -> None:
+        if self.writer is not None:
+            self.log.listeners.remove(self.write)
+            self.writer.close()

@@ -3,7 +3,9 @@
 AdamW, cosine schedule with linear warm-up, gradient clipping, mixed precision on CUDA, a seed for
 determinism. ``RUN_DIR`` holds ``config.yaml`` (the resolved config), ``metrics.jsonl`` (one JSON
 line per log or validation event) and ``checkpoints/`` (``step_XXXXXXX.pt`` every N steps and
-``last.pt``). ``resume=True`` continues from ``last.pt`` exactly: the data of step s depend only on
+``last.pt``), and with ``tensorboard=True`` ``tensorboard/`` (the metrics as TensorBoard
+events). ``config.yaml``'s header and the checkpoints record the run's ``--set`` options.
+``resume=True`` continues from ``last.pt`` exactly: the data of step s depend only on
 (seed, s), and the optimizer, scheduler and RNG states are restored. A resumed run may have
 another length (``train.steps``: the learning rate follows the schedule of the new length from the
 checkpoint's step on) or device (``train.device``); any other change is refused.
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,10 +80,23 @@ def _sequences(store, location, tcfg) -> list[str]:
 RESUMABLE_CHANGES = ("steps", "device")
 
 
-def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location) -> None:
+def _set_flags(set_options: Sequence[str]) -> str:
+    return " ".join(f"--set {item}" for item in set_options) or "no --set"
+
+
+def _config_header(set_options: Sequence[str]) -> str:
+    """``config.yaml``'s header: the ``--set`` options it was resolved with (YAML comments)."""
+    if not set_options:
+        return ""
+    lines = ["# resolved from the preset, --config and these --set options (give them again with --resume):"]
+    return "\n".join([*lines, *(f"#   --set {item}" for item in set_options)]) + "\n"
+
+
+def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location, set_options: Sequence[str]) -> None:
     """Refuse a checkpoint of another config (options added since it was written take their
     defaults; ``train.steps`` and ``train.device`` may change), a length that ends before the
-    checkpoint's step, or another store."""
+    checkpoint's step, or another store. A config changed by other ``--set`` options than the
+    checkpoint's run had says so."""
     saved = ckpt["config"]
     try:
         saved = RunConfig.model_validate(saved).model_dump(mode="json")
@@ -95,6 +111,13 @@ def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location) ->
 
     if fixed(saved) != fixed(resolved):
         diff = first_difference(fixed(saved), fixed(resolved), "the checkpoint")
+        started = list(ckpt.get("set_options") or [])
+        if started != list(set_options):
+            raise HaposeError(
+                f"{path} was trained with another config ({diff}; the checkpoint's run had {_set_flags(started)}, "
+                f"this one {_set_flags(set_options)}); resume with the same --set options or the run's own "
+                "config.yaml, or start a new RUN_DIR"
+            )
         raise HaposeError(
             f"{path} was trained with another config ({diff}); resume with the run's own config.yaml "
             "or start a new RUN_DIR"
@@ -117,13 +140,31 @@ def run_train(
     *,
     resume: bool = False,
     progress: bool = True,
+    set_options: Sequence[str] = (),
+    tensorboard: bool = False,
 ) -> TrainReport:
     """Train the network on a store; see the module docstring for what ``run_dir`` receives.
 
+    Args:
+        store_location: the store (a folder or an fsspec URL).
+        run_dir: the run folder.
+        config: the resolved config (:func:`~hapose.pipelines.train.config.load_run_config`).
+        resume: continue ``run_dir`` from its ``last.pt``.
+        progress: show a progress bar.
+        set_options: the ``--set`` options ``config`` was resolved with (``train.lr=3e-4``), kept
+            in ``config.yaml``'s header and in the checkpoints, and named when a resume is refused.
+        tensorboard: write the metrics also as TensorBoard events into ``run_dir/tensorboard/``.
+
     Raises:
+        MissingDependencyError: ``tensorboard`` without the tensorboard package (before anything
+            is read or written).
         HaposeError: an empty store, sequences too short for a window, unknown validation
             sequences, a run folder already in use, or a checkpoint from another config or store.
     """
+    from hapose.pipelines.train.hooks import require_tensorboard
+
+    if tensorboard:
+        require_tensorboard()
     import torch
     from torch.utils.data import DataLoader
 
@@ -135,6 +176,7 @@ def run_train(
         MetricsHook,
         MetricsLog,
         ProgressHook,
+        TensorBoardHook,
         ValidationHook,
     )
     from hapose.pipelines.train.optim import build_optimizer, restart_schedule
@@ -175,9 +217,9 @@ def run_train(
     start_state = None
     if resume:
         start_state = read_checkpoint(last, device)
-        _check_resumable(start_state, last, resolved, store, store_location)
+        _check_resumable(start_state, last, resolved, store, store_location, set_options)
     start_step = int(start_state["step"]) if start_state else 0
-    (run_dir / "config.yaml").write_text(dump_yaml(config))
+    (run_dir / "config.yaml").write_text(_config_header(set_options) + dump_yaml(config))
 
     torch.manual_seed(tcfg.seed)
     model = HAPoseNet(mcfg).to(device)
@@ -197,6 +239,8 @@ def run_train(
         ema = EMAHook(model, tcfg.ema_decay) if tcfg.ema_decay else None
         metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
         hooks = [*([ema] if ema else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
+        if tensorboard:
+            hooks.append(TensorBoardHook(log, run_dir / "tensorboard"))
         validation = None
         if val_specs:
             val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1,
@@ -207,7 +251,8 @@ def run_train(
             hooks.append(validation)
         # The training store's preprocessing and channels: predict refuses a store of another.
         record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint,
-                  "preprocess_config": store.attrs["preprocess_config"], "channels": store.channels}
+                  "preprocess_config": store.attrs["preprocess_config"], "channels": store.channels,
+                  "set_options": list(set_options)}
         hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps))
         trainer = Trainer(model, opt, sched, raise_worker_failures(loader), loss=tcfg.loss, device=device,
                           amp=tcfg.amp, grad_clip=tcfg.grad_clip, hooks=hooks, source=str(store_location))
