@@ -179,3 +179,33 @@ def write_bag(kitti_root: Path, out: Path, kind: str, *, seq: str = "00", topics
             for c in conns:
                 w.write(c, t, serialize(message(i, t), c.msgtype))
     return out
+
+
+def write_tiny_store(location: Path, sequences=("00", "01"), num_scans: int = 8, rows: int = 48) -> Path:
+    """A complete store without KITTI or preprocessing: ``sequences``, each ``num_scans`` scans of
+    ``rows`` random points (xyz, unit normals, reflectance) driving 0.5 m a scan along x; enough
+    for a few training steps of a tiny network."""
+    from hapose.preprocess import PreprocessConfig, ScanResult
+    from hapose.store import SequenceMeta, StoreWriter, write_shard
+    from hapose.store.schema import shard_bounds
+
+    per_shard = 4
+    cfg = PreprocessConfig.model_validate({"padding": {"max_points": rows, "min_points": 32},
+                                           "store": {"scans_per_shard": per_shard}})
+    rng = np.random.default_rng(0)
+    with StoreWriter(location, cfg) as writer:
+        for name in sequences:
+            poses = np.tile(np.eye(4), (num_scans, 1, 1))
+            poses[:, 0, 3] = 0.5 * np.arange(num_scans)
+            meta = SequenceMeta(name=name, frame_ids=np.arange(num_scans), timestamps=0.1 * np.arange(num_scans),
+                                T_cam0_velo=np.eye(4), poses_velo=poses, source_fingerprint=f"sha256:{name}")
+            for k in writer.plan_sequence(meta):
+                results = []
+                for _ in range(*shard_bounds(k, num_scans, per_shard)):
+                    points = rng.normal(size=(rows, 7)).astype(np.float32) * 5
+                    points[:, 3:6] /= np.linalg.norm(points[:, 3:6], axis=1, keepdims=True)
+                    points[:, 6] = rng.uniform(0, 1, rows)
+                    results.append(ScanResult(points=points, num_points=rows, ground_plane=np.full(4, np.nan)))
+                write_shard(str(location), name, k, per_shard, num_scans, results)
+            writer.finish_sequence(name)
+    return location

@@ -25,11 +25,13 @@ ALLOWED = {
     "registration": {"errors", "config", "geometry"},
     "model": {"errors", "config", "geometry"},
     "eval": {"errors", "config", "geometry"},
+    "mapping": {"geometry"},
     "baselines": {"errors", "config", "geometry", "preprocess", "trajectories"},
     "pipelines": {"errors", "config", "geometry", "datasets", "preprocess", "store", "trajectories",
-                  "registration", "model", "eval", "baselines"},
+                  "registration", "model", "eval", "baselines", "mapping"},
+    "api": {"errors", "config", "preprocess", "model", "registration", "trajectories", "pipelines"},
     "cli": {"errors", "config", "datasets", "preprocess", "store", "registration", "eval", "pipelines"},
-    "__init__": {"errors"},
+    "__init__": {"errors", "api"},
 }
 
 

@@ -12,9 +12,13 @@ from hapose.cli.common import handle_errors, setup_logging
 @handle_errors
 def baseline(
     method: str = typer.Argument(..., help="open3d-multiway (the seed paper's comparison) or kiss-icp."),
-    kitti_root: Path = typer.Argument(..., help="KITTI odometry root holding sequences/XX/velodyne/*.bin."),
+    kitti_root: Path = typer.Argument(
+        ..., metavar="DRIVE",
+        help="The drive: a KITTI odometry root, a folder of .bin/.ply/.pcd scans or a ROS bag (docs/drives.md).",
+    ),
     out_dir: Path = typer.Argument(
-        ..., help="Folder for XX.txt (KITTI format) and run.json, as 'hapose predict' writes."
+        ..., help="Folder for XX.txt (KITTI format; XX.tum with --format tum) and run.json, as 'hapose predict' "
+        "writes."
     ),
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="Sequences, e.g. 00,07 or 00-10; default all found."
@@ -39,10 +43,18 @@ def baseline(
     skip_bad_scans: bool = typer.Option(
         False, "--skip-bad-scans", help="Leave broken scans out and interpolate their poses."
     ),
+    pose_format: str = typer.Option(
+        "kitti", "--format", help="kitti (XX.txt) or tum (XX.tum, with times.txt's timestamps); the same poses."
+    ),
+    drive_format: str | None = typer.Option(
+        None, "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
+    ),
+    name: str | None = typer.Option(None, "--name", help="folder, rosbag: the sequence name to write (default 00)."),
+    topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
-    """Run a classical baseline on KITTI drives; score it with 'hapose evaluate KITTI_ROOT OUT_DIR'."""
+    """Run a classical baseline on a drive (KITTI, a folder of scans, a ROS bag); score it with 'hapose evaluate'."""
     from hapose.pipelines.baselines import run_baseline
 
     setup_logging(verbose)
@@ -58,11 +70,14 @@ def baseline(
         kitti_correction=kitti_correction,
         skip_bad_scans=skip_bad_scans,
         progress=not quiet,
+        pose_format=pose_format,
+        drive_options={k: v for k, v in {"format": drive_format, "name": name, "topic": topic}.items()
+                       if v is not None},
     )
     for name, info in report.sequences.items():
         typer.echo(
             f"sequence {name}: {info['num_scans']} scans, {info['windows']} windows of {window}, "
-            f"{info['seconds_per_window']:.2f} s/window -> {out_dir / (name + '.txt')}"
+            f"{info['seconds_per_window']:.2f} s/window -> {report.paths[name]}"
         )
     typer.echo(
         f"{method}: {report.scans} scans in {report.seconds:.1f} s ({report.scans_per_second:.1f} scans/s); "

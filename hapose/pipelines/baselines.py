@@ -1,8 +1,9 @@
 """``hapose baseline``: run a classical baseline over KITTI drives and write what ``hapose predict``
 writes, so ``hapose evaluate`` scores every method the same way.
 
-Per sequence the baseline's LiDAR poses become ``OUT_DIR/XX.txt`` in KITTI format (camera-0 frame
-through the sequence's ``T_cam0_velo``, identity first, written atomically); ``OUT_DIR/run.json``
+Per sequence the baseline's LiDAR poses become ``OUT_DIR/XX.txt`` in KITTI format (``XX.tum`` in
+TUM format; camera-0 frame through the sequence's ``T_cam0_velo``, identity first, written
+atomically); ``OUT_DIR/run.json``
 records the method, its resolved parameters, the sources and the timings, with
 ``sequences.XX.seconds_per_window`` as ``hapose predict`` has it. Scans skipped as broken
 (``skip_bad_scans``) are left out of the registration and their poses interpolated in time.
@@ -29,8 +30,9 @@ class BaselineReport:
 
     Attributes:
         method: the baseline's name.
-        out_dir: where ``XX.txt`` and ``run.json`` went.
+        out_dir: where ``XX.txt`` (or ``XX.tum``) and ``run.json`` went.
         sequences: per sequence the figures of ``run.json``'s ``sequences``.
+        paths: per sequence the trajectory file written.
         seconds: wall time of all sequences.
         scans: scans estimated.
         workers: processes open3d-multiway ran on; kiss-icp's threads (0: its own choice).
@@ -39,6 +41,7 @@ class BaselineReport:
     method: str
     out_dir: Path
     sequences: dict[str, dict] = field(default_factory=dict)
+    paths: dict[str, Path] = field(default_factory=dict)
     seconds: float = 0.0
     scans: int = 0
     workers: int = 1
@@ -79,13 +82,16 @@ def run_baseline(
     skip_bad_scans: bool = False,
     client=None,
     progress: bool = True,
+    pose_format: str = "kitti",
+    drive_options: dict | None = None,
 ) -> BaselineReport:
-    """Run baseline ``method`` on KITTI sequences and write their trajectories.
+    """Run baseline ``method`` on a drive's sequences and write their trajectories.
 
     Args:
         method: ``open3d-multiway`` or ``kiss-icp``.
-        kitti_root: the KITTI odometry root.
-        out_dir: where ``XX.txt`` and ``run.json`` go.
+        kitti_root: the KITTI odometry root, or a drive of another format (a folder of scans, a
+            ROS bag: :func:`hapose.datasets.open_drive`, with ``drive_options``).
+        out_dir: where ``XX.txt`` (or ``XX.tum``) and ``run.json`` go.
         sequences: names or a selection (``"00,07"``); default every sequence found.
         window: W, scans per window (open3d-multiway's windows; for kiss-icp only the unit of
             time per window).
@@ -94,15 +100,19 @@ def run_baseline(
         workers: processes for open3d-multiway's pairs (a local dask cluster when above 1;
             default all cores), kiss-icp's threads (default: kiss-icp decides).
         deskew: kiss-icp's deskewing (default off); refused for open3d-multiway.
-        kitti_correction: KITTI's vertical-angle fix (default: on for kiss-icp, off for
-            open3d-multiway, as the seed paper ran it).
+        kitti_correction: KITTI's vertical-angle fix (default: on for kiss-icp on KITTI's own
+            layout, off for open3d-multiway, as the seed paper ran it, and for any other format).
         skip_bad_scans: leave broken scans out and interpolate their poses instead of failing.
         client: an existing dask client for open3d-multiway (``workers`` is then ignored).
         progress: show progress bars.
+        pose_format: ``kitti`` (``XX.txt``) or ``tum`` (``XX.tum``, with ``times.txt``'s
+            timestamps); the same poses either way.
+        drive_options: :func:`~hapose.datasets.open_drive`'s ``format``, ``name``, ``topic``,
+            ``timestamps`` and ``gt`` for a drive that is not a KITTI root.
 
     Raises:
-        ConfigError: an unknown method or an invalid option.
-        DatasetNotFoundError, InvalidDatasetError: a bad KITTI root (see :func:`open_kitti`).
+        ConfigError: an unknown method or format, or an invalid option.
+        DatasetNotFoundError, InvalidDatasetError: a bad drive (see :func:`hapose.datasets.open_drive`).
     """
     from hapose.baselines import (
         SubsetScans,
@@ -110,14 +120,19 @@ def run_baseline(
         check_baseline_name,
         make_baseline,
     )
-    from hapose.datasets.kitti import open_kitti
+    from hapose.datasets import open_drive
     from hapose.pipelines.preprocess import dask_client, default_workers
     from hapose.trajectories import TrajectoryRun
+    from hapose.trajectories.files import check_format
 
     check_baseline_name(method)
     check_options(voxel_size, window, workers)
+    check_format(pose_format)
     if method == "open3d-multiway" and deskew:
         raise ConfigError("--deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option")
+    seqs = open_drive(kitti_root, sequences=sequences, skip_bad_scans=skip_bad_scans, **(drive_options or {}))
+    if kitti_correction is None and not all(seq.kitti_correction for seq in seqs):
+        kitti_correction = False  # KITTI's fix belongs to KITTI's own data (docs/drives.md)
     if method == "kiss-icp":
         config = baseline_config(method, voxel_size=voxel_size, window=window, deskew=deskew,
                                  kitti_correction=kitti_correction, max_num_threads=workers)
@@ -125,7 +140,6 @@ def run_baseline(
     else:
         config = baseline_config(method, voxel_size=voxel_size, window=window, kitti_correction=kitti_correction)
         n_workers = workers or default_workers()
-    seqs = open_kitti(kitti_root, sequences, skip_bad_scans=skip_bad_scans)
     for seq in seqs:
         if len(seq) - len(seq.bad_scans) < 2:
             raise HaposeError(
@@ -133,7 +147,7 @@ def run_baseline(
                 "a trajectory needs at least 2"
             )
 
-    run = TrajectoryRun(out_dir, method)
+    run = TrajectoryRun(out_dir, method, pose_format)
     report = BaselineReport(method=method, out_dir=run.out_dir, workers=n_workers)
     t_all = time.perf_counter()
     with contextlib.ExitStack() as stack:
@@ -161,10 +175,11 @@ def run_baseline(
             logger.info("sequence %s: %d scans in %.1f s", seq.name, len(seq), result.seconds)
         version = baseline.version()
     report.seconds = time.perf_counter() - t_all
-    report.sequences, report.scans = run.sequences, run.scans
+    report.sequences, report.paths, report.scans = run.sequences, run.paths, run.scans
     run.finish(
         parameters={**config.model_dump(mode="json"), "workers": report.workers},
-        sources={"method_version": version, "kitti_root": str(kitti_root)},
+        sources={"method_version": version, "kitti_root": str(kitti_root),
+                 **({"drive_format": seqs[0].source} if seqs[0].source != "kitti-odometry" else {})},
         seconds=report.seconds,
         notes={"timing": "seconds_per_window: wall time of the estimate (scans read, prepared and registered) "
                          "over the windows of W scans sharing one scan that tile the sequence; "

@@ -17,11 +17,12 @@ Each scan is read once and sampled by the model's :class:`~hapose.model.sampling
 with a seed of (seed, scan index), so a scan looks the same in every window that holds it. Scans
 missing from the store (skipped as broken) are left out of the windows and their poses
 interpolated between their neighbours in time. Trajectories go to ``OUT_DIR/XX.txt`` in KITTI
-format with ``OUT_DIR/run.json`` (:class:`hapose.trajectories.TrajectoryRun`).
+format (``OUT_DIR/XX.tum`` in TUM format) with ``OUT_DIR/run.json``
+(:class:`hapose.trajectories.TrajectoryRun`).
 
 With a :class:`~hapose.registration.refine.RefineConfig` (``--refine icp``) the stitched
 trajectory then seeds ICP between nearby stored scans and one pose graph over the sequence
-(:func:`refine_sequence`). Without a checkpoint the bundled model predicts
+(:func:`trajectory_from_scans`). Without a checkpoint the bundled model predicts
 (:func:`hapose.model.checkpoint.read_bundled_checkpoint`).
 
 Imports only :mod:`hapose.model`, :mod:`hapose.store`, :mod:`hapose.registration` and
@@ -98,10 +99,11 @@ class PredictConfig(StrictModel):
 
 @dataclass
 class PredictReport:
-    """What a prediction run wrote and how fast."""
+    """What a prediction run wrote (``paths``: each sequence's trajectory file) and how fast."""
 
     out_dir: Path
     sequences: dict[str, dict] = field(default_factory=dict)
+    paths: dict[str, Path] = field(default_factory=dict)
     seconds: float = 0.0
     scans: int = 0
 
@@ -218,6 +220,55 @@ def predict_windows(
     return starts, window_poses
 
 
+def trajectory_from_scans(
+    model, scans: SampledScans, cfg: PredictConfig, *, load_rows=None, name: str = "", progress: bool = False,
+) -> tuple[np.ndarray, dict]:
+    """One sequence's trajectory from its sampled scans: windows through the network
+    (:func:`predict_windows`), stitched (``cfg.stitch``), then refined with ICP when ``cfg.refine``
+    is set. ``hapose predict`` and :class:`hapose.PoseEstimator` both go through here.
+
+    Args:
+        model: the network, in eval mode.
+        scans: the valid scans' model input, in order.
+        cfg: the resolved config (:meth:`PredictConfig.resolve`).
+        load_rows: ``load_rows(k)`` -> valid scan k's rows ``(N, 6)`` x y z nx ny nz (LiDAR frame),
+            needed by the refinement.
+        name: the sequence, for the progress bars (``predict XX``, ``refine XX``).
+
+    Returns:
+        ``(poses_velo, info)``: ``(K, 4, 4)`` ``T_velo0_veloi`` of the K valid scans, and the
+        figures ``run.json`` records (``windows``, ``inference_seconds``, ``seconds_per_window``,
+        and ``refine`` with ``refine_seconds_per_window`` when refined).
+    """
+    from tqdm.auto import tqdm
+
+    from hapose.trajectories import STITCHERS
+
+    bar = tqdm(total=len(scans.points), desc=f"predict {name}".strip(), unit="scan", disable=not progress)
+    t1 = time.perf_counter()
+    starts, window_poses = predict_windows(
+        model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update
+    )
+    t_infer = time.perf_counter() - t1
+    bar.close()
+    info = {"windows": len(starts), "inference_seconds": t_infer, "seconds_per_window": t_infer / len(starts)}
+    poses_velo = STITCHERS[cfg.stitch](len(scans.points), starts, window_poses)
+    if cfg.refine is not None:
+        from hapose.registration.refine import refine_trajectory
+
+        K = len(scans.points)
+        bar = tqdm(total=max(K - 1, 0), desc=f"refine {name}".strip(), unit="pair", disable=not progress)
+        try:
+            refined = refine_trajectory(load_rows, K, poses_velo, cfg.refine, on_pairs=bar.update)
+        finally:
+            bar.close()
+        poses_velo = refined.poses_velo
+        info["refine"] = refined.summary()
+        info["refine_seconds_per_window"] = refined.seconds / len(starts)
+        info["seconds_per_window"] = (t_infer + refined.seconds) / len(starts)
+    return poses_velo, info
+
+
 def check_preprocess_config(ckpt: dict, ckpt_name: str, store, *, allow_mismatch: bool = False) -> dict:
     """Compare the preprocessing config of a checkpoint's training store with ``store``'s, in the
     fields a model depends on (:func:`hapose.preprocess.config.model_input_differences`) and the
@@ -266,27 +317,18 @@ def check_preprocess_config(ckpt: dict, ckpt_name: str, store, *, allow_mismatch
     }
 
 
-def refine_sequence(
-    seq, channels: list[str], indices: np.ndarray, poses_velo: np.ndarray, config: RefineConfig, *,
-    progress: bool = False,
-):
-    """Refine a sequence's predicted trajectory with ICP on its stored scans
-    (:func:`hapose.registration.refine.refine_trajectory`).
+def stored_rows(seq, channels: list[str], indices: np.ndarray):
+    """What the refinement reads of a stored sequence: ``load_rows(k)`` -> the rows ``(N, 6)``
+    x y z nx ny nz (LiDAR frame) of scan ``indices[k]``, checked against its checksum.
 
     Args:
         seq: the :class:`~hapose.store.StoredSequence`.
         channels: the store's channels (:attr:`~hapose.store.PoseStore.channels`).
-        indices: ``(F,)`` the scans that took part, in order.
-        poses_velo: ``(F, 4, 4)`` their predicted ``T_velo0_veloi``, the seed.
-        config: the refinement's settings.
+        indices: ``(F,)`` the scans that take part, in order.
 
-    Returns:
-        The :class:`~hapose.registration.refine.RefineResult`.
+    Raises:
+        StoreError: the store keeps no normals.
     """
-    from tqdm.auto import tqdm
-
-    from hapose.registration.refine import refine_trajectory
-
     channels = list(channels)
     missing = [c for c in ("x", "y", "z", "nx", "ny", "nz") if c not in channels]
     if missing:
@@ -295,12 +337,7 @@ def refine_sequence(
             "that 'hapose preprocess' stores"
         )
     cols = [channels.index(c) for c in ("x", "y", "z", "nx", "ny", "nz")]
-    bar = tqdm(total=max(len(indices) - 1, 0), desc=f"refine {seq.name}", unit="pair", disable=not progress)
-    try:
-        return refine_trajectory(lambda k: seq.scan(int(indices[k]))[:, cols], len(indices), poses_velo, config,
-                                 on_pairs=bar.update)
-    finally:
-        bar.close()
+    return lambda k: seq.scan(int(indices[k]))[:, cols]
 
 
 def run_predict(
@@ -314,6 +351,7 @@ def run_predict(
     progress: bool = True,
     allow_config_mismatch: bool = False,
     skip_bad_scans: bool = False,
+    pose_format: str = "kitti",
 ) -> PredictReport:
     """Predict whole-sequence trajectories; see the module docstring.
 
@@ -321,7 +359,7 @@ def run_predict(
         store_location: a store written by ``hapose preprocess``.
         checkpoint: a checkpoint written by ``hapose train``; None: the bundled model
             (:func:`hapose.model.checkpoint.read_bundled_checkpoint`, docs/model_card.md).
-        out_dir: where ``XX.txt`` and ``run.json`` go.
+        out_dir: where ``XX.txt`` (or ``XX.tum``) and ``run.json`` go.
         sequences: names (a list: parse a selection such as ``"00,07"`` with
             :func:`hapose.datasets.parse_sequences`); default every complete sequence.
         config: windows, batches, device, stitching and seed (:class:`PredictConfig`).
@@ -331,24 +369,27 @@ def run_predict(
         skip_bad_scans: a damaged scan (missing chunk, checksum mismatch) is left out and
             interpolated like a scan missing from the store, and listed in run.json
             (``sequences.XX.damaged_frames``), instead of failing.
+        pose_format: ``kitti`` (``XX.txt``) or ``tum`` (``XX.tum``, with the store's timestamps);
+            the same poses either way.
 
     Raises:
-        HaposeError: a bad store, checkpoint, option, a store without a complete sequence, or a
-            sequence of fewer than 2 valid scans.
+        HaposeError: a bad store, checkpoint or option (an unknown format among them), a store
+            without a complete sequence, or a sequence of fewer than 2 valid scans.
         StoreMismatchError: the store's preprocessing differs from the training store's in what
             the model depends on (:func:`check_preprocess_config`).
         DamagedScanError: a damaged scan, without ``skip_bad_scans``.
         OutputError: ``out_dir`` is a file or cannot be created.
     """
-    from tqdm.auto import tqdm
 
     from hapose.model import ScanSampler, load_model, read_checkpoint, resolve_device
     from hapose.model.checkpoint import BUNDLED_NAME, model_config, read_bundled_checkpoint
     from hapose.store import PoseStore
-    from hapose.trajectories import STITCHERS, TrajectoryRun
+    from hapose.trajectories import TrajectoryRun
+    from hapose.trajectories.files import check_format
 
     if isinstance(sequences, str):
         raise TypeError("sequences is a list of names; parse a selection with hapose.datasets.parse_sequences")
+    check_format(pose_format)
     config = config or PredictConfig()
     store = PoseStore(store_location)
     device = resolve_device(config.device)
@@ -376,7 +417,7 @@ def run_predict(
     model = load_model(ckpt, cfg.device)
     sampler = ScanSampler(mcfg)
 
-    run = TrajectoryRun(out_dir, "hapose")
+    run = TrajectoryRun(out_dir, "hapose", pose_format)
     t_all = time.perf_counter()
     for name in names:
         seq = store.sequence(name)
@@ -406,29 +447,17 @@ def run_predict(
                     "ones are left out; prediction needs at least 2"
                 )
         t_read = time.perf_counter() - t0
-        bar = tqdm(total=len(indices), desc=f"predict {name}", unit="scan", disable=not progress)
-        t1 = time.perf_counter()
-        starts, window_poses = predict_windows(
-            model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update
-        )
-        bar.close()
-        t_infer = time.perf_counter() - t1
+        load_rows = stored_rows(seq, store.channels, indices) if cfg.refine is not None else None
+        poses_velo, figures = trajectory_from_scans(model, scans, cfg, load_rows=load_rows, name=name,
+                                                    progress=progress)
         info = {
             "num_scans": int(len(valid)),
-            "windows": len(starts),
+            "windows": figures.pop("windows"),
             "missing_frames": [int(f) for f in seq.array("frame_ids")[~seq.array("scan_ok").astype(bool)]],
             "damaged_frames": [int(f) for f in seq.array("frame_ids")[sorted(damaged)]],
             "read_seconds": t_read,
-            "inference_seconds": t_infer,
-            "seconds_per_window": t_infer / len(starts),
+            **figures,
         }
-        poses_velo = STITCHERS[cfg.stitch](len(indices), starts, window_poses)
-        if cfg.refine is not None:
-            refined = refine_sequence(seq, store.channels, indices, poses_velo, cfg.refine, progress=progress)
-            poses_velo = refined.poses_velo
-            info["refine"] = refined.summary()
-            info["refine_seconds_per_window"] = refined.seconds / len(starts)
-            info["seconds_per_window"] = (t_infer + refined.seconds) / len(starts)
         run.write_sequence(name, poses_velo, valid, seq.array("timestamps"), seq.T_cam0_velo, info)
         # the whole sequence, its trajectory file written
         info["seconds"] = time.perf_counter() - t0
@@ -447,4 +476,5 @@ def run_predict(
         },
         seconds=seconds,
     )
-    return PredictReport(out_dir=Path(out_dir), sequences=run.sequences, seconds=seconds, scans=run.scans)
+    return PredictReport(out_dir=Path(out_dir), sequences=run.sequences, paths=run.paths, seconds=seconds,
+                         scans=run.scans)

@@ -118,8 +118,10 @@ def test_missing_kitti_root(tmp_path):
     r = invoke("baseline", "kiss-icp", tmp_path / "nope", tmp_path / "out")
     assert r.exit_code == 2
     assert r.stderr == (
-        f"error: {tmp_path / 'nope'} does not exist; "
-        "expected a KITTI odometry root holding sequences/XX/velodyne/*.bin\n"
+        f"error: {tmp_path / 'nope'} does not exist; expected a drive: kitti (the KITTI odometry layout, "
+        "ROOT/sequences/XX/velodyne/NNNNNN.bin); folder (a folder of point clouds, one .bin, .ply or .pcd file a "
+        "scan); rosbag (a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml with .db3 or .mcap) with PointCloud2 "
+        "messages)\n"
     )
     assert not (tmp_path / "out").exists()
 
@@ -174,3 +176,30 @@ def test_out_dir_that_is_a_file_and_a_window_of_0(tiny_kitti, tmp_path):
         "error: --window 0: a window needs at least 2 scans (the seed paper's is 10)\n",
     )
     assert not (tmp_path / "out").exists()
+
+
+def test_format_tum_writes_xx_tum_with_the_scan_times(kitti_tree, tmp_path):
+    root = kitti_tree(num_scans=4)
+    kitti, tum = tmp_path / "kitti", tmp_path / "tum"
+    assert invoke("baseline", "kiss-icp", root, kitti, "--workers", 1, "-q").exit_code == 0
+    r = invoke("baseline", "kiss-icp", root, tum, "--format", "tum", "--workers", 1, "-q")
+    assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[0].endswith(f" s/window -> {tum / '00.tum'}")
+    assert sorted(p.name for p in tum.iterdir()) == ["00.tum", "run.json"]
+    T = rows(tum / "00.tum")
+    assert T.shape == (4, 8)
+    np.testing.assert_allclose(T[:, 0], [0.0, 0.1, 0.2, 0.3], rtol=0, atol=1e-9)  # times.txt's
+    assert np.array_equal(T[0, 1:], [0, 0, 0, 0, 0, 0, 1])  # identity first
+    assert json.loads((tum / "run.json").read_text())["format"] == "tum"
+    assert json.loads((kitti / "run.json").read_text())["format"] == "kitti"
+    # the same poses in both files (KITTI's 10 digits apart)
+    from hapose.trajectories import read_kitti_poses, read_tum_poses
+
+    np.testing.assert_allclose(read_tum_poses(tum / "00.tum")[1], read_kitti_poses(kitti / "00.txt"), atol=1e-8)
+    r = invoke("evaluate", root, tum, "--json", "-")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["sequences"][0]["est_path"] == str(tum / "00.tum")
+
+    r = invoke("baseline", "kiss-icp", root, tmp_path / "other", "--format", "csv")
+    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected kitti or tum\n")
+    assert not (tmp_path / "other").exists()

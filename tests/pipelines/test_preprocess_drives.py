@@ -107,3 +107,46 @@ def test_cli_preprocess_option_errors(sim_root, tmp_path):
     assert r.exit_code == 2
     assert r.output.startswith(f"error: {tmp_path / 'empty'} is not a drive hapose reads; it reads kitti (")
     assert not out.exists()
+
+
+def test_map_of_a_bag_with_a_tum_trajectory(sim_root, tmp_path):
+    """`hapose map` reads any drive format, and a trajectory in TUM: the GT map is sharper than the
+    identity one."""
+    from hapose.datasets import open_kitti
+    from hapose.pipelines.map import run_map
+    from hapose.trajectories.tum_format import write_tum_poses
+
+    (k,) = open_kitti(sim_root, ["00"])
+    bag = write_bag(sim_root, tmp_path / "drive.bag", "ros1")
+    write_tum_poses(tmp_path / "gt" / "03.tum", k.timestamps, k.poses_velo)  # the sensor's poses: no calibration
+    write_tum_poses(tmp_path / "id" / "03.tum", k.timestamps, np.tile(np.eye(4), (FRAMES, 1, 1)))
+    gt = run_map(bag, tmp_path / "gt", "03", tmp_path / "gt.ply", sharpness=True, progress=False)
+    ident = run_map(bag, tmp_path / "id", "03", tmp_path / "id.ply", sharpness=True, progress=False,
+                    drive_options={"format": "rosbag"})
+    assert gt.scans == FRAMES and gt.points > 0
+    assert ident.sharpness > 2.0 * gt.sharpness
+
+
+def test_kiss_icp_baseline_on_a_folder_drive_writes_the_sensors_trajectory(sim_root, tmp_path):
+    from hapose.datasets import open_kitti
+    from hapose.trajectories import kitti_camera_to_velo
+    from hapose.trajectories.files import read_sequence_trajectory
+
+    (k,) = open_kitti(sim_root, ["00"])
+    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".pcd")
+    r = CliRunner().invoke(app, ["baseline", "kiss-icp", str(folder), str(tmp_path / "kiss"), "--name", "05",
+                                 "--format", "tum", "-q"])
+    assert r.exit_code == 0, r.output
+    poses, times = read_sequence_trajectory(tmp_path / "kiss", "05")
+    np.testing.assert_allclose(times, k.timestamps, atol=1e-6)
+    # the same scans in the KITTI layout, without the angle fix: the same trajectory, there in camera 0's
+    # frame through calib.txt, here the sensor's own (no calibration)
+    r = CliRunner().invoke(app, ["baseline", "kiss-icp", str(sim_root), str(tmp_path / "kitti"),
+                                 "--no-kitti-correction", "-q"])
+    assert r.exit_code == 0, r.output
+    T_cam, _ = read_sequence_trajectory(tmp_path / "kitti", "00")
+    np.testing.assert_allclose(poses, kitti_camera_to_velo(T_cam, k.T_cam0_velo), atol=1e-5)
+    import json
+
+    run = json.loads((tmp_path / "kiss" / "run.json").read_text())
+    assert run["parameters"]["kitti_correction"] is False and run["drive_format"] == "point-cloud-folder"

@@ -1,0 +1,168 @@
+"""The Python API in three lines::
+
+    from hapose import PoseEstimator
+
+    est = PoseEstimator.from_pretrained()          # the bundled model, or a checkpoint path
+    poses = est.estimate(scans)                    # (K, 4, 4) T_scan0_scani
+
+``scans`` is a list of ``(N, 3)`` x y z or ``(N, 4)`` x y z reflectance arrays in the LiDAR frame
+(metres), in driving order. Each is preprocessed with the model's own preprocessing config (the one
+of its training store, as ``hapose preprocess`` would with that preset), then windows and stitching
+run as in ``hapose predict``: the poses equal ``hapose predict``'s on a drive of the same scans.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from hapose.errors import CheckpointError, InvalidDatasetError
+
+logger = logging.getLogger(__name__)
+
+
+class PoseEstimator:
+    """A trained network with the preprocessing and prediction settings it runs with.
+
+    Make one with :meth:`from_pretrained`; :meth:`estimate` gives the poses of a list of scans.
+
+    Attributes:
+        preprocess_config: the :class:`~hapose.preprocess.PreprocessConfig` scans go through.
+        predict_config: the resolved :class:`~hapose.pipelines.predict.PredictConfig` (window,
+            stride, stitching, refinement).
+        source: what the model was read from (``bundled:hapose-cpu-v1.pt`` or a path).
+    """
+
+    def __init__(self, checkpoint: dict, source: str, *, device: str = "auto", refine: bool = False,
+                 window: int | None = None, stride: int | None = None, batch_size: int = 16, stitch: str = "chain"):
+        from hapose.model import ScanSampler, load_model, resolve_device
+        from hapose.model.checkpoint import model_config
+        from hapose.pipelines.predict import PredictConfig
+        from hapose.preprocess.config import PreprocessConfig
+        from hapose.registration.refine import RefineConfig
+
+        if "preprocess_config" not in checkpoint:
+            raise CheckpointError(
+                f"{source} records no preprocessing config (an older checkpoint); the API preprocesses scans with the "
+                "model's own config: use 'hapose preprocess' and 'hapose predict' with it instead"
+            )
+        mcfg = model_config(checkpoint)
+        self.source = source
+        self.preprocess_config = PreprocessConfig.model_validate(checkpoint["preprocess_config"])
+        self.predict_config = PredictConfig(
+            window=window, stride=stride, batch_size=batch_size, device=resolve_device(device), stitch=stitch,
+            refine=RefineConfig() if refine else None,
+        ).resolve(mcfg)
+        self._model = load_model(checkpoint, self.predict_config.device)
+        self._sampler = ScanSampler(mcfg)
+
+    @classmethod
+    def from_pretrained(cls, checkpoint: str | Path | None = None, **options) -> PoseEstimator:
+        """The bundled model (docs/model_card.md), or a checkpoint written by ``hapose train``.
+
+        Args:
+            checkpoint: a checkpoint path; None for the bundled model.
+            **options: ``device`` (``auto``, ``cpu``, ``cuda``), ``refine`` (True: ICP and a pose
+                graph from the network's poses, as ``--refine icp``), ``window``, ``stride``,
+                ``batch_size``, ``stitch`` (as ``hapose predict``'s options).
+
+        Raises:
+            CheckpointNotFoundError, CheckpointError: no such checkpoint, or not one of hapose's.
+            ConfigError: an option the model cannot take.
+        """
+        from hapose.model import read_checkpoint
+        from hapose.model.checkpoint import BUNDLED_NAME, read_bundled_checkpoint
+
+        if checkpoint is None:
+            ckpt, _ = read_bundled_checkpoint()
+            return cls(ckpt, f"bundled:{BUNDLED_NAME}", **options)
+        return cls(read_checkpoint(checkpoint), str(checkpoint), **options)
+
+    def estimate(self, scans: Sequence[np.ndarray], timestamps: Sequence[float] | None = None, *,
+                 kitti_correction: bool = False, progress: bool = False) -> np.ndarray:
+        """The poses of ``scans`` in the first scan's frame.
+
+        Args:
+            scans: K >= 2 arrays ``(N, 3)`` x y z or ``(N, 4)`` x y z reflectance, metres, LiDAR frame.
+            timestamps: ``(K,)`` seconds, used to interpolate the pose of a scan left with too few
+                points; default 10 Hz.
+            kitti_correction: apply KITTI's vertical-angle fix when the model's preprocessing has it
+                (for scans of KITTI's own HDL-64 data, as ``hapose preprocess`` does for the KITTI
+                layout); off for any other sensor.
+            progress: show progress bars.
+
+        Returns:
+            ``(K, 4, 4)`` float64 ``T_scan0_scani``, the first the identity (a scan left with too few
+            points gets a pose interpolated in time between its neighbours').
+
+        Raises:
+            InvalidDatasetError: fewer than 2 scans, a scan of another shape, timestamps of another
+                length or not increasing, or fewer than 2 scans usable after preprocessing.
+        """
+        from tqdm.auto import tqdm
+
+        from hapose.pipelines.predict import trajectory_from_scans
+        from hapose.pipelines.preprocess import sequence_config
+        from hapose.preprocess.scan import preprocess_scan, too_few_points
+        from hapose.trajectories import interpolate_missing
+
+        K = len(scans)
+        if K < 2:
+            raise InvalidDatasetError(f"estimate() got {K} scan(s); a trajectory needs at least 2")
+        times = _timestamps(timestamps, K)
+        cfg = self.preprocess_config
+        if not kitti_correction:
+            cfg = sequence_config(_NotKitti, cfg)
+        rows, valid = [], np.zeros(K, dtype=bool)
+        for i in tqdm(range(K), desc="preprocess", unit="scan", disable=not progress):
+            result = preprocess_scan(_as_scan(scans[i], i), i, cfg)
+            problem = too_few_points(result, cfg)
+            if problem is not None:
+                logger.warning("scan %d %s; its pose is interpolated", i, problem)
+                continue
+            rows.append(result.points[: result.num_points])
+            valid[i] = True
+        indices = np.flatnonzero(valid)
+        if len(indices) < 2:
+            raise InvalidDatasetError(f"only {len(indices)} of the {K} scans keep enough points after preprocessing; "
+                                      "a trajectory needs at least 2")
+        seed = self.predict_config.seed
+        sampled = self._sampler.split(np.stack([
+            self._sampler.sample_rows([r], np.random.default_rng([seed, int(i)]))[0] for r, i in zip(rows, indices)
+        ]))
+        poses_velo, _ = trajectory_from_scans(self._model, sampled, self.predict_config,
+                                              load_rows=lambda k: rows[k][:, :6], progress=progress)
+        T = np.full((K, 4, 4), np.nan)
+        T[valid] = poses_velo
+        return interpolate_missing(T, valid, times)
+
+
+class _NotKitti:
+    """A drive that is not KITTI's own data, for :func:`~hapose.pipelines.preprocess.sequence_config`."""
+
+    kitti_correction = False
+
+
+def _as_scan(scan, i: int) -> np.ndarray:
+    a = np.asarray(scan)
+    if a.ndim != 2 or a.shape[1] not in (3, 4) or not np.issubdtype(a.dtype, np.number):
+        raise InvalidDatasetError(
+            f"scan {i} has shape {a.shape} ({a.dtype}); expected (N, 3) x y z or (N, 4) x y z reflectance numbers"
+        )
+    out = np.zeros((len(a), 4), dtype=np.float32)
+    out[:, : a.shape[1]] = a
+    return out
+
+
+def _timestamps(timestamps, K: int) -> np.ndarray:
+    if timestamps is None:
+        return np.arange(K) / 10.0
+    t = np.asarray(timestamps, dtype=np.float64)
+    if t.shape != (K,):
+        raise InvalidDatasetError(f"timestamps has shape {t.shape}; expected ({K},), one per scan")
+    if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
+        raise InvalidDatasetError("timestamps must be finite and increase strictly")
+    return t
