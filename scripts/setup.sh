@@ -32,7 +32,8 @@ if ! "$VENV/bin/python" -c "import torch, sys; sys.exit(torch.__version__.split(
 fi
 
 echo "setup: installing hapose and its dependencies into $VENV"
-# the tests of --tensorboard and of ROS-bag drives need those extras too
+# the tests of --tensorboard and of ROS-bag drives need those extras too; the test extra brings the
+# S3 server (moto) and the S3/HTTP clients that the tests of URL stores use
 $PIP install -q --disable-pip-version-check -e ".[test,tensorboard,ros]"
 "$VENV/bin/python" -c "import open3d, pykitti, zarr, dask, distributed, roma, torch, typer, kiss_icp; import hapose" \
     || { echo "setup: the environment in $VENV cannot import hapose's dependencies" >&2; exit 1; }

@@ -12,7 +12,7 @@ from hapose.cli.map_cmd import map_
 from hapose.cli.predict_cmd import predict
 from hapose.cli.report_cmd import render, report
 from hapose.cli.simulate_cmd import simulate
-from hapose.cli.store_cmds import inspect, preprocess
+from hapose.cli.store_cmds import inspect, preprocess, publish
 from hapose.cli.train_cmd import train
 
 app = typer.Typer(
@@ -50,6 +50,7 @@ app.command("baseline", epilog="Example: hapose baseline kiss-icp /data/kitti ru
 app.command("report", epilog="Example: hapose report a.json kiss.json --names hapose,kiss-icp -o runs/")(report)
 app.command("render", epilog="Example: hapose render /data/kitti -s 07 --start 0 --poses kiss=kiss/ -o a.png")(render)
 app.add_typer(config_app, name="config", epilog="Example: hapose config show cpu")
+app.command("publish", epilog="Example: hapose publish store.zarr s3://team-bucket/kitti.zarr")(publish)
 app.command("map", epilog="Example: hapose map /data/kitti out/ --sequence 07 --out map.ply")(map_)
 
 

@@ -42,6 +42,27 @@ def handle_errors(fn=None, *, interrupted: str = INTERRUPTED):
     return wrapper
 
 
+def storage_option_param():
+    """``--storage-option KEY=VALUE`` (repeatable), the same on every command that opens a store."""
+    return typer.Option(
+        None, "--storage-option", metavar="KEY=VALUE",
+        help="An option of a URL store's filesystem: endpoint_url=http://HOST:PORT, anon=true, key=..., "
+        "client_kwargs.region_name=eu-west-1 (dotted keys nest); repeatable. AWS_* environment variables "
+        "work too (docs/scale-out.md).",
+    )
+
+
+def storage_options(items: list[str] | None) -> dict | None:
+    """The ``--storage-option`` arguments as fsspec's keyword arguments; ``None`` when none are given.
+
+    Raises:
+        ConfigError: an item that is not KEY=VALUE.
+    """
+    from hapose.store.location import parse_storage_options
+
+    return parse_storage_options(items) if items else None
+
+
 def setup_logging(verbose: bool = False) -> None:
     level = logging.INFO if verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)

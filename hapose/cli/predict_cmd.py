@@ -6,13 +6,14 @@ from pathlib import Path
 
 import typer
 
-from hapose.cli.common import handle_errors, setup_logging
+from hapose.cli.common import handle_errors, setup_logging, storage_option_param, storage_options
 
 
 @handle_errors
 def predict(
     store: str = typer.Argument(
-        ..., help="Store written by 'hapose preprocess' (with its default preset for the bundled model)."
+        ..., help="Store written by 'hapose preprocess' (with its default preset for the bundled model): a folder "
+        "or a URL (s3://, http(s)://)."
     ),
     out_dir: Path = typer.Argument(
         ..., help="Folder for XX.txt (KITTI format; XX.tum with --format tum) and run.json."
@@ -47,6 +48,7 @@ def predict(
         "kitti", "--format", help="kitti (XX.txt) or tum (XX.tum, with the scans' timestamps); the same poses."
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    storage_option: list[str] | None = storage_option_param(),
 ) -> None:
     """Predict whole-drive trajectories (KITTI or TUM files) from a store (with the bundled model, or --checkpoint)."""
     from hapose.datasets.kitti import parse_sequences
@@ -55,6 +57,7 @@ def predict(
     from hapose.registration.refine import RefineConfig
 
     setup_logging()
+    options_of_store = storage_options(storage_option)
     if refine not in ("none", "icp"):
         raise ConfigError(f"--refine {refine!r}: expected none or icp")
     config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
@@ -70,6 +73,7 @@ def predict(
         allow_config_mismatch=allow_config_mismatch,
         skip_bad_scans=skip_bad_scans,
         pose_format=pose_format,
+        storage_options=options_of_store,
     )
     for name, info in report.sequences.items():
         typer.echo(

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from hapose.cli.common import handle_errors, human_bytes, setup_logging
+from hapose.cli.common import handle_errors, human_bytes, setup_logging, storage_option_param, storage_options
 
 
 @handle_errors
@@ -16,7 +16,7 @@ def preprocess(
         ..., help="The drive: a KITTI odometry root (sequences/, poses/), a folder of .bin/.ply/.pcd scans, or a "
         "ROS bag (.bag, or a ROS 2 bag folder).",
     ),
-    store: str = typer.Argument(..., help="Store to write: a directory or an fsspec URL."),
+    store: str = typer.Argument(..., help="Store to write: a directory or a URL (s3://BUCKET/PATH, any fsspec URL)."),
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="KITTI: sequences, e.g. 00,07 or 00-10; default all."
     ),
@@ -53,12 +53,14 @@ def preprocess(
     ),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
+    storage_option: list[str] | None = storage_option_param(),
 ) -> None:
     """Preprocess drives (KITTI, point cloud folders, ROS bags) into a chunked zarr store (resumable, parallel)."""
     from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess.config import load_preprocess_config
 
     setup_logging(verbose)
+    options_of_store = storage_options(storage_option)
     cfg = load_preprocess_config(config)
     options = {"format": drive_format, "name": name, "topic": topic, "timestamps": timestamps, "gt": gt}
     report = run_preprocess(
@@ -72,6 +74,7 @@ def preprocess(
         skip_bad_scans=skip_bad_scans,
         progress=not quiet,
         drive_options={k: v for k, v in options.items() if v is not None},
+        storage_options=options_of_store,
     )
     for seq_name, info in report.sequences.items():
         typer.echo(f"sequence {seq_name}: {info['num_scans']} scans, {info['status']}")
@@ -100,10 +103,11 @@ def _config_line(cfg: dict) -> str:
 
 @handle_errors
 def inspect(
-    store: str = typer.Argument(..., help="Store directory or fsspec URL."),
+    store: str = typer.Argument(..., help="Store directory or URL (s3://, http(s)://, any fsspec URL)."),
     verify: bool = typer.Option(False, "--verify", help="Read every chunk and check checksums and fingerprints."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    storage_option: list[str] | None = storage_option_param(),
 ) -> None:
     """Show a store's sequences, parameters and size; --verify checks every chunk.
 
@@ -114,7 +118,7 @@ def inspect(
     from hapose.store import PoseStore
 
     setup_logging()
-    ps = PoseStore(store)
+    ps = PoseStore(store, storage_options=storage_options(storage_option))
     info = ps.summary()
     if as_json:
         typer.echo(json.dumps(info, indent=2))
@@ -122,10 +126,14 @@ def inspect(
         typer.echo(f"store     {info['location']} (schema {info['schema_version']}, hapose {info['hapose_version']})")
         typer.echo(f"channels  {' '.join(info['channels'])}")
         typer.echo(f"config    {_config_line(info['config'])}")
-        typer.echo(
-            f"size      {human_bytes(info['bytes_on_disk'])} on disk, {human_bytes(info['bytes_uncompressed'])} "
-            f"uncompressed, compression ratio {info['compression_ratio']:.2f}"
-        )
+        if info["bytes_on_disk"] is None:
+            typer.echo(f"size      unknown (an HTTP store cannot be listed), {human_bytes(info['bytes_uncompressed'])} "
+                       "uncompressed")
+        else:
+            typer.echo(
+                f"size      {human_bytes(info['bytes_on_disk'])} on disk, {human_bytes(info['bytes_uncompressed'])} "
+                f"uncompressed, compression ratio {info['compression_ratio']:.2f}"
+            )
         typer.echo("")
         typer.echo(f"{'sequence':<9}{'scans':>7}{'missing':>9}{'mean pts':>10}{'GT':>5}{'complete':>10}{'stored':>12}")
         for s in info["sequences"]:
@@ -133,7 +141,7 @@ def inspect(
                 f"{s['name']:<9}{s['num_scans']:>7}{len(s['missing_frames']):>9}{s['mean_points']:>10.0f}"
                 f"{'yes' if s['has_gt'] else 'no':>5}"
                 f"{'DAMAGED' if s.get('damaged') else 'yes' if s['complete'] else 'NO':>10}"
-                f"{human_bytes(s['bytes_stored']):>12}"
+                f"{human_bytes(s['bytes_stored']) if s['bytes_stored'] is not None else '-':>12}"
             )
         reasons = [(s["name"], f, why) for s in info["sequences"] for f, why in s.get("missing_reasons", {}).items()]
         if reasons:
@@ -161,3 +169,44 @@ def inspect(
             f"verified: {sum(checked.values())} scans of {len(checked)} sequences match their "
             "checksums and fingerprints"
         )
+
+
+@handle_errors(interrupted="interrupted: nothing was published; re-run the same command")
+def publish(
+    store: str = typer.Argument(..., help="A finished store: a directory, a .zip file or a URL."),
+    destination: str = typer.Argument(
+        ..., help="Where the copy goes: a new folder, an empty s3:// prefix, or a new .zip file."
+    ),
+    storage_option: list[str] | None = storage_option_param(),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Copy a store's complete sequences to a folder, S3 or one .zip file, and verify the copy.
+
+    The copy is checked scan by scan against the source's checksums and fingerprints before it
+    takes the destination's name; incomplete sequences are left out.
+    """
+    from tqdm.auto import tqdm
+
+    from hapose.store.publish import publish_store
+
+    setup_logging()
+    bars: list = []  # the bar starts with the first key copied, after every check of the arguments
+
+    def progress(n: int) -> None:
+        if not bars:
+            bars.append(tqdm(unit="item", desc="publish (copy, then verify)", disable=quiet))
+        bars[0].update(n)
+
+    try:
+        report = publish_store(store, destination, storage_options=storage_options(storage_option),
+                               progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
+    if report.skipped:
+        typer.echo(f"left out incomplete sequence{'s' if len(report.skipped) > 1 else ''} {', '.join(report.skipped)}")
+    typer.echo(
+        f"published sequence{'s' if len(report.sequences) > 1 else ''} {', '.join(report.sequences)} "
+        f"({report.scans_verified} scans verified) to {destination}: {report.keys} keys, "
+        f"{human_bytes(report.bytes)} in {report.seconds:.1f} s"
+    )

@@ -127,8 +127,10 @@ class _ScanReader:
     A scan that cannot be read comes back as its :class:`~hapose.errors.HaposeError`, as data: torch
     re-raises a worker's exception with the worker's traceback folded into its message."""
 
-    def __init__(self, location: str, name: str, indices: np.ndarray, sampler: ScanSampler, seed: int):
+    def __init__(self, location: str, name: str, indices: np.ndarray, sampler: ScanSampler, seed: int,
+                 storage_options: dict | None = None):
         self.location, self.name, self.indices, self.sampler, self.seed = location, name, indices, sampler, seed
+        self.storage_options = storage_options
         self._seq = None
 
     def __len__(self) -> int:
@@ -139,7 +141,7 @@ class _ScanReader:
 
         try:
             if self._seq is None:
-                self._seq = PoseStore(self.location).sequence(self.name)
+                self._seq = PoseStore(self.location, storage_options=self.storage_options).sequence(self.name)
             i = int(self.indices[k])
             return self.sampler.sample_rows([self._seq.scan(i)], np.random.default_rng([self.seed, i]))[0]
         except HaposeError as exc:
@@ -156,6 +158,7 @@ def read_sampled_scans(
     num_workers: int = 2,
     progress: bool = False,
     on_damaged=None,
+    storage_options: dict | None = None,
 ) -> SampledScans:
     """The model's input for scans ``indices`` of a stored sequence, in order: each sampled by
     ``sampler`` with seed (seed, scan index), so ``points`` is ``(len(indices), M, C)`` (and
@@ -163,13 +166,15 @@ def read_sampled_scans(
 
     Every scan is checked against its stored checksum. ``on_damaged``: None, a damaged scan raises
     its :class:`~hapose.errors.DamagedScanError`; else ``on_damaged(error)`` is called and the scan
-    left out (the result then holds the scans not reported, in order).
+    left out (the result then holds the scans not reported, in order). ``storage_options``: a
+    store URL's filesystem options, with which each DataLoader worker opens the store.
     """
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     loader = DataLoader(
-        _ScanReader(location, name, indices, sampler, seed), batch_size=64, num_workers=num_workers, collate_fn=list
+        _ScanReader(location, name, indices, sampler, seed, storage_options), batch_size=64, num_workers=num_workers,
+        collate_fn=list,
     )
     rows = []
     for batch in tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False):
@@ -352,6 +357,7 @@ def run_predict(
     allow_config_mismatch: bool = False,
     skip_bad_scans: bool = False,
     pose_format: str = "kitti",
+    storage_options: dict | None = None,
 ) -> PredictReport:
     """Predict whole-sequence trajectories; see the module docstring.
 
@@ -371,6 +377,7 @@ def run_predict(
             (``sequences.XX.damaged_frames``), instead of failing.
         pose_format: ``kitti`` (``XX.txt``) or ``tum`` (``XX.tum``, with the store's timestamps);
             the same poses either way.
+        storage_options: the filesystem's options for a store URL (endpoint, credentials).
 
     Raises:
         HaposeError: a bad store, checkpoint or option (an unknown format among them), a store
@@ -391,7 +398,7 @@ def run_predict(
         raise TypeError("sequences is a list of names; parse a selection with hapose.datasets.parse_sequences")
     check_format(pose_format)
     config = config or PredictConfig()
-    store = PoseStore(store_location)
+    store = PoseStore(store_location, storage_options=storage_options)
     device = resolve_device(config.device)
     if checkpoint is None:
         ckpt, ckpt_sha256 = read_bundled_checkpoint()
@@ -436,7 +443,7 @@ def run_predict(
 
         scans = read_sampled_scans(
             str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers, progress=progress,
-            on_damaged=skip if skip_bad_scans else None,
+            on_damaged=skip if skip_bad_scans else None, storage_options=storage_options,
         )
         if damaged:
             valid[damaged] = False

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import functools
 import logging
 from dataclasses import dataclass, field
@@ -12,7 +11,16 @@ import numpy as np
 
 from hapose.errors import DamagedScanError, HaposeError, IntegrityError, StoreError, StoreNotFoundError
 from hapose.preprocess.config import PreprocessConfig
-from hapose.store.location import local_path, open_zarr_store, os_error_line
+from hapose.store.location import (
+    check_storage_options,
+    is_read_only_url,
+    local_path,
+    open_zarr_store,
+    os_error_line,
+    remote_advice,
+    remote_reason,
+    zip_path,
+)
 from hapose.store.schema import (
     FORMAT_NAME,
     META_ARRAYS,
@@ -105,6 +113,11 @@ class StoredSequence:
         try:
             return np.asarray(arr[...])
         except Exception as exc:  # zarr's codecs raise several types for damaged bytes
+            if _is_transport_error(exc):
+                raise StoreError(
+                    f"{self.location}: {self.name}/{name} of sequence {self.name} cannot be read ({_reason(exc)}); "
+                    f"{remote_advice(self.location)}"
+                ) from None
             # Find the chunk file that is damaged, to name it.
             for coords in np.ndindex(*arr.cdata_shape):
                 key = arr.metadata.encode_chunk_key(coords)
@@ -222,11 +235,12 @@ class StoredSequence:
         """
         try:
             return np.asarray(self._points[index])
-        except OSError as exc:
-            raise StoreError(
-                f"{self.location}: scan {index} of sequence {self.name} cannot be read ({_reason(exc)})"
-            ) from None
         except Exception as exc:  # zarr's codecs raise several types for damaged bytes
+            if isinstance(exc, OSError) or _is_transport_error(exc):
+                advice = "" if local_path(self.location) else f"; {remote_advice(self.location)}"
+                raise StoreError(
+                    f"{self.location}: scan {index} of sequence {self.name} cannot be read ({_reason(exc)}){advice}"
+                ) from None
             raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
 
     def scan(self, index: int, *, check: bool = True) -> np.ndarray:
@@ -251,6 +265,28 @@ class StoredSequence:
         return row[: int(self._counts[index])]
 
 
+#: Packages whose exceptions say a URL store's bytes did not arrive (the network, the server, the
+#: credentials), not that the bytes that arrived are damaged.
+_TRANSPORT_PACKAGES = frozenset({"aiohttp", "aiobotocore", "botocore", "s3fs", "fsspec", "gcsfs", "adlfs", "yarl"})
+
+
+def _is_transport_error(exc: BaseException) -> bool:
+    """Whether ``exc`` (or what caused it) came from a remote filesystem's transport rather than
+    from zarr's codecs: a reading that must not be reported as damage (which says: rebuild)."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, ConnectionError | TimeoutError) or type(exc).__module__.split(".")[0] in _TRANSPORT_PACKAGES:
+            return True
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        if tb is not None and str(tb.tb_frame.f_globals.get("__name__", "")).split(".")[0] in _TRANSPORT_PACKAGES:
+            return True  # aiohttp's RuntimeErrors ("... inside a task"), say
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def _reason(exc: BaseException) -> str:
     """An exception as a short phrase on one line: its type and its message's first sentence."""
     text = " ".join(str(exc).split()).split(". ")[0].rstrip(".")
@@ -258,17 +294,32 @@ def _reason(exc: BaseException) -> str:
 
 
 class PoseStore:
-    """A hapose store opened for reading.
+    """A hapose store opened for reading: a folder, or a URL (``s3://``, ``http(s)://``, any fsspec
+    protocol).
+
+    A URL store is opened from its consolidated metadata (the root ``zarr.json`` holds every
+    group's and array's metadata, written when a sequence finishes): one request opens the store
+    and every sequence in it, and an HTTP server, which cannot list, serves it. A store without
+    consolidated metadata (written by an older hapose, or still being written) is read node by
+    node. A local store is read node by node, so a damaged metadata file is noticed.
+
+    Args:
+        location: the store's folder or URL.
+        storage_options: the filesystem's options for a URL (endpoint, region, credentials,
+            ``anon``): :func:`hapose.store.location.check_storage_options`.
 
     Raises:
         StoreNotFoundError: nothing is at ``location``.
-        StoreError: it is not a hapose store, or of another schema version.
+        StoreError: it is not a hapose store, or of another schema version, or cannot be reached.
+        ConfigError: storage options the filesystem does not take.
     """
 
     def __init__(self, location: str | Path, *, storage_options: dict | None = None):
         import zarr
 
         self.location = str(location)
+        self.storage_options = storage_options
+        check_storage_options(self.location, storage_options)
         path = local_path(self.location)
         try:
             has_root = path is None or (path / "zarr.json").is_file()
@@ -282,22 +333,44 @@ class PoseStore:
             raise StoreError(f"{path} has no zarr.json; it is not a hapose store")
         store = open_zarr_store(self.location, read_only=True, storage_options=storage_options)
         try:
-            self.root = zarr.open_group(store, mode="r")
+            if path is None:
+                # zarr_format 3: zarr would otherwise also ask for a v2 store's three files, each a request
+                self.root = zarr.open_group(store, mode="r", zarr_format=3, use_consolidated=None)
+            else:
+                self.root = zarr.open_group(store, mode="r", use_consolidated=False)
         except PermissionError as exc:
+            if path is None:
+                raise StoreError(
+                    f"{self.location} cannot be read ({remote_reason(exc)}); {remote_advice(self.location)}"
+                ) from None
             raise StoreError(f"{os_error_line(self.location, exc, 'read')}; check the store's permissions") from None
         except FileNotFoundError:
+            where = "" if path is not None else f" (no {self.location.rstrip('/')}/zarr.json)"
             raise StoreNotFoundError(
-                f"{self.location} does not exist; create a store with 'hapose preprocess'"
+                f"{self.location} does not exist{where}; create a store with 'hapose preprocess'"
             ) from None
         except Exception as exc:
+            if path is None:
+                raise StoreError(
+                    f"{self.location} cannot be opened ({remote_reason(exc)}); {remote_advice(self.location)}"
+                ) from None
             raise StoreError(f"{self.location} cannot be opened as a zarr group ({exc})") from None
         self.attrs = dict(self.root.attrs)
         meta = self.attrs.get("hapose", {})
         if meta.get("format") != FORMAT_NAME:
             raise StoreError(f"{self.location} is not a hapose store (no 'hapose' format attribute)")
-        if meta.get("schema_version") != SCHEMA_VERSION:
+        version = meta.get("schema_version")
+        if version != SCHEMA_VERSION:
+            import hapose
+
+            if isinstance(version, int) and version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"{self.location} was written by hapose {meta.get('hapose_version', '?')} with store schema "
+                    f"{version}; this hapose {hapose.__version__} reads schema {SCHEMA_VERSION}: upgrade hapose to "
+                    "read it"
+                )
             raise StoreError(
-                f"{self.location} has store schema {meta.get('schema_version')}; "
+                f"{self.location} has store schema {version}; "
                 f"this hapose reads schema {SCHEMA_VERSION}"
             )
 
@@ -383,15 +456,45 @@ class PoseStore:
                 f"damaged, {rebuild_advice(self.location, seq.name, self.attrs)}"
             )
 
-    def size_on_disk(self) -> int:
-        """Bytes the store occupies (all keys, metadata included)."""
+    def key_sizes(self) -> dict[str, int] | None:
+        """Bytes of every key (file) of the store, by key relative to the store, from one listing;
+        ``None`` for an ``http(s)://`` store, which cannot be listed."""
         path = local_path(self.location)
         if path is not None:
-            return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
-        return int(asyncio.run(self.root.store.getsize_prefix("")))
+            return {p.relative_to(path).as_posix(): p.stat().st_size for p in path.rglob("*") if p.is_file()}
+        if is_read_only_url(self.location):
+            return None
+        z = zip_path(self.location)
+        if z is not None:
+            import zipfile
+
+            with zipfile.ZipFile(z) as zf:
+                return {i.filename: i.compress_size for i in zf.infolist() if not i.is_dir()}
+        fs, root = self.root.store.fs, self.root.store.path.rstrip("/")
+        try:
+            # zarr's own event loop: its filesystem's connections belong to that loop
+            found = _sync(fs._find(root, detail=True))
+        except Exception as exc:  # the network, credentials
+            raise StoreError(
+                f"{self.location} cannot be listed ({remote_reason(exc)}); {remote_advice(self.location)}"
+            ) from None
+        prefix = len(root) + 1
+        return {k[prefix:]: int(v.get("size") or 0) for k, v in found.items() if v.get("type") != "directory"}
+
+    def size_on_disk(self) -> int | None:
+        """Bytes the store occupies (all keys, metadata included); ``None`` where it cannot be listed (HTTP)."""
+        sizes = self.key_sizes()
+        return None if sizes is None else sum(sizes.values())
 
     def summary(self) -> dict:
-        """Sequences, scan counts, parameters and sizes, as plain data."""
+        """Sequences, scan counts, parameters and sizes, as plain data (the sizes ``None`` for a
+        store that cannot be listed: HTTP)."""
+        sizes = self.key_sizes()
+        array_bytes: dict[tuple[str, str], int] = {}
+        for key, size in (sizes or {}).items():
+            parts = key.split("/")
+            if len(parts) > 2:
+                array_bytes[(parts[0], parts[1])] = array_bytes.get((parts[0], parts[1]), 0) + size
         seqs = []
         raw_total = stored_total = 0
         for name in self.sequence_names:
@@ -404,7 +507,7 @@ class PoseStore:
                     if arr_name in s.group:
                         arr = s.group[arr_name]
                         raw += arr.nbytes
-                        stored += arr.nbytes_stored()
+                        stored += array_bytes.get((name, arr_name), 0)
                 nvalid = s.num_points
                 ok = s.array("scan_ok")
             except IntegrityError as exc:
@@ -429,7 +532,7 @@ class PoseStore:
                     "has_gt": s.has_gt,
                     "mean_points": float(nvalid[ok].mean()) if ok.any() else 0.0,
                     "bytes_uncompressed": int(raw),
-                    "bytes_stored": int(stored),
+                    "bytes_stored": int(stored) if sizes is not None else None,
                 }
             )
         return {
@@ -440,7 +543,7 @@ class PoseStore:
             "config": self.attrs["preprocess_config"],
             "sequences": seqs,
             "bytes_uncompressed": int(raw_total),
-            "bytes_on_disk": int(self.size_on_disk()),
+            "bytes_on_disk": sum(sizes.values()) if sizes is not None else None,
             "compression_ratio": float(raw_total / stored_total) if stored_total else float("nan"),
         }
 

@@ -4,7 +4,8 @@ Concurrency rule: zarr v3 rewrites a whole shard on every write into it, so two 
 one shard silently lose each other's chunks. Here exactly one task writes each shard, covering it
 whole, and the small per-scan arrays are chunked on the same boundaries. Only the driver writes
 metadata and attributes. Each shard task sets its ``shard_done`` flag last, so an interrupted run
-resumes from the shards that were not finished.
+resumes from the shards that were not finished, and a task run again (its dask worker lost) writes
+nothing into a shard already flagged done.
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ from hapose.errors import StoreError, StoreMismatchError
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import ScanResult
 from hapose.preprocess.steps import CHANNELS
-from hapose.store.location import list_location, local_path, make_folder, open_zarr_store, os_error_line, url_filesystem
+from hapose.store.location import (
+    check_storage_options,
+    is_read_only_url,
+    list_location,
+    local_path,
+    make_folder,
+    open_zarr_store,
+    os_error_line,
+    read_only_error,
+    url_filesystem,
+)
 from hapose.store.lock import LOCK_NAME, StoreLock
 from hapose.store.schema import (
     FORMAT_NAME,
@@ -115,14 +126,22 @@ class StoreWriter:
     by deleting only what a hapose store contains (its root ``zarr.json``, its sequence groups and
     zarr's partial files); anything else in the folder is kept.
 
+    Each finished sequence, and the end of a ``with`` block without an error, leaves the store's
+    metadata consolidated into its root ``zarr.json`` (what URL readers open it from); any change of
+    the store's structure first drops it, so consolidated metadata is never out of date.
+
     Raises:
-        StoreError: the location is not empty and not a hapose store, or cannot be created.
+        StoreError: the location is not empty and not a hapose store, cannot be created, or is an
+            ``http(s)://`` URL (read-only).
         StoreLockedError: another live process is writing the store.
         StoreMismatchError: a store of another schema or config, without ``overwrite``.
     """
 
     def __init__(self, location: str | Path, config: PreprocessConfig, *, overwrite: bool = False,
                  storage_options: dict | None = None):
+        if is_read_only_url(location):
+            raise read_only_error(str(location))
+        check_storage_options(location, storage_options)  # before anything is written
         self.location = str(location)
         self.config = config
         self.fingerprint = config_fingerprint(config)
@@ -136,7 +155,7 @@ class StoreWriter:
         self._release = weakref.finalize(self, self._lock.release)
         try:
             kind = self._classify()  # again, now that no other writer can change it
-            store = open_zarr_store(self.location, storage_options=storage_options)
+            store = self._store = open_zarr_store(self.location, storage_options=storage_options)
             if kind == "new":
                 self._create_root(store)
                 return
@@ -158,8 +177,41 @@ class StoreWriter:
     def __enter__(self) -> StoreWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        try:
+            if exc_type is None:
+                self.consolidate(only_if_missing=True)  # a store of an older hapose gets it too
+        finally:
+            self.close()
+
+    # --- consolidated metadata --------------------------------------------------------------------
+
+    def consolidate(self, *, only_if_missing: bool = False) -> None:
+        """Write every group's and array's metadata into the root ``zarr.json`` (zarr's consolidated
+        metadata), from which readers of a URL open the store in one request.
+
+        Args:
+            only_if_missing: only where the root has none (a store of an older hapose).
+        """
+        import warnings
+
+        import zarr
+
+        if only_if_missing and (self._node() or {}).get("consolidated_metadata"):
+            return
+        with warnings.catch_warnings():
+            # "not part of the Zarr format 3 specification": zarr-python reads it, and a reader that
+            # does not know it reads the metadata files, which are all still there
+            warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
+            # the lock file, and a team's README in the store's folder
+            warnings.filterwarnings("ignore", message="Object at .* is not recognized as a component")
+            zarr.consolidate_metadata(self._store)
+
+    def _drop_consolidated(self) -> None:
+        """Rewrite the root ``zarr.json`` without consolidated metadata before the store's structure
+        changes, so that a reader reads the nodes themselves rather than a description of old ones.
+        The writer's root was opened without it: any write of its attributes leaves it out."""
+        self.root.attrs.update({})
 
     # --- what is at the location ------------------------------------------------------------------
 
@@ -248,7 +300,9 @@ class StoreWriter:
         import zarr
 
         try:
-            self.root = zarr.open_group(store, mode="r+")
+            # not from consolidated metadata: the writer sees the nodes as they are, and its writes
+            # of the root's attributes leave consolidated metadata out until it is written anew
+            self.root = zarr.open_group(store, mode="r+", use_consolidated=False)
         except Exception as exc:  # zarr raises several types for damaged metadata
             raise StoreError(
                 f"{self.location} cannot be opened as a hapose store ({exc}); choose another path"
@@ -277,6 +331,7 @@ class StoreWriter:
     def _replace(self, store) -> None:
         """Empty a hapose store of another config of its own parts and start it anew."""
         self._remove_partial_files()
+        self._drop_consolidated()
         for name in self._hapose_children():
             del self.root[name]
         _sync(store.delete("zarr.json"))
@@ -372,6 +427,7 @@ class StoreWriter:
                 f"{self.location}/{meta.name} is not a sequence group hapose wrote; move it out of the store "
                 "or write to another store"
             )
+        self._drop_consolidated()
         g = self.root.create_group(meta.name, overwrite=True)
         g.attrs.update(
             {"channels": list(CHANNELS), "num_scans": F, "max_points": P, "scans_per_shard": S}
@@ -420,6 +476,12 @@ class StoreWriter:
             raise StoreError(
                 f"sequence {name} in {self.location} has unwritten shards {np.flatnonzero(done == 0).tolist()}"
             )
+        path = local_path(self.location)
+        if path is not None:
+            # A dask worker lost mid-shard leaves zarr's partial files behind; another then wrote
+            # that shard whole, so they are litter that would make equal stores differ on disk.
+            for leftover in (path / name).rglob("*.partial"):
+                leftover.unlink(missing_ok=True)
         meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
         fp = content_fingerprint(np.asarray(g["checksums"][:]), meta)
         entry = self.sequences[name]
@@ -436,6 +498,7 @@ class StoreWriter:
             "missing_reasons": {str(f): reasons[str(f)] for f in missing},
         })
         self._set_entry(name, entry)
+        self.consolidate()
         return fp
 
 
@@ -446,6 +509,7 @@ def write_shard(
     scans_per_shard: int,
     num_scans: int,
     results: list[ScanResult | None],
+    storage_options: dict | None = None,
 ) -> int:
     """Write one whole shard of a sequence, then flag it done. Runs on any dask worker.
 
@@ -456,16 +520,22 @@ def write_shard(
         scans_per_shard: S of the store layout.
         num_scans: F of the sequence.
         results: one result per scan of the shard, ``None`` for a scan skipped as bad.
+        storage_options: the filesystem's options for a URL (endpoint, credentials).
 
     Returns:
-        The number of scans written.
+        The number of scans written: 0 when the shard is already flagged done, which is left as it
+        is. Dask runs a finished task again when its worker is lost while a client still holds its
+        result; the shard then written must not be written again, perhaps after the run has ended.
     """
     import zarr
 
     start, stop = shard_bounds(shard, num_scans, scans_per_shard)
     if len(results) != stop - start:
         raise StoreError(f"shard {shard} of sequence {name} needs {stop - start} scans, got {len(results)}")
-    g = zarr.open_group(open_zarr_store(location), mode="r+")[name]
+    store = open_zarr_store(location, storage_options=storage_options)
+    g = zarr.open_group(store, mode="r+", zarr_format=3, use_consolidated=False)[name]
+    if g["shard_done"][shard]:
+        return 0
     P, C = g["points"].shape[1:]
     points = np.zeros((stop - start, P, C), dtype=np.float32)
     counts = np.zeros(stop - start, dtype=np.int32)

@@ -182,6 +182,38 @@ def test_partial_files_from_a_killed_writer_are_removed(tmp_path):
     assert not leftover.exists()
 
 
+def test_a_shard_flagged_done_is_not_written_again(tmp_path):
+    """As when dask runs a finished shard task again after losing its worker: nothing changes."""
+    cfg = tiny_config(S=2)
+    m = meta(4)
+    w = StoreWriter(tmp_path, cfg)
+    w.plan_sequence(m)
+    rng = np.random.default_rng(0)
+    first = [fake_result(rng, 16, 3), fake_result(rng, 16, 5)]
+    assert write_shard(str(tmp_path), "00", 0, 2, 4, first) == 2
+    points = tmp_path / "00" / "points" / "c" / "0" / "0" / "0"
+    before = (points.read_bytes(), points.stat().st_ino)
+    assert write_shard(str(tmp_path), "00", 0, 2, 4, [fake_result(rng, 16, 7), None]) == 0
+    assert (points.read_bytes(), points.stat().st_ino) == before
+    np.testing.assert_array_equal(zarr.open_group(str(tmp_path))["00"]["num_points"][:2], [3, 5])
+
+
+def test_finishing_a_sequence_removes_a_lost_workers_partial_files(tmp_path):
+    cfg = tiny_config()
+    m = meta()
+    w = StoreWriter(tmp_path, cfg)
+    rng = np.random.default_rng(0)
+    for k in w.plan_sequence(m):
+        a, b = shard_bounds(k, m.num_scans, 3)
+        write_shard(str(tmp_path), "00", k, 3, m.num_scans, [fake_result(rng, 16, 4) for _ in range(a, b)])
+    # What a worker killed while writing shard 1 leaves, another worker having written it since.
+    leftover = tmp_path / "00" / "points" / "c" / "1" / "0" / "0.0123abcd0123abcd0123abcd0123abcd.partial"
+    leftover.write_bytes(b"half")
+    w.finish_sequence("00")
+    assert not leftover.exists()
+    assert PoseStore(tmp_path).verify() == {"00": 7}
+
+
 def test_verify_detects_a_changed_scan(tmp_path):
     fill(tmp_path, tiny_config(), meta(), np.random.default_rng(0))
     arr = zarr.open_group(str(tmp_path), mode="r+")["00"]["points"]
