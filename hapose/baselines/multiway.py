@@ -326,7 +326,7 @@ class Open3DMultiway:
 
         client = self.client
         pairs_of_window = window_pairs(w)
-        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
         lookahead = max(2, math.ceil(workers / max(len(pairs_of_window), 1)) + 1)
         scans: dict[int, object] = {}
         prep_secs: dict[int, object] = {}

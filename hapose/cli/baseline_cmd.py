@@ -32,6 +32,9 @@ def baseline(
     workers: int | None = typer.Option(
         None, "--workers", "-w", help="open3d-multiway: processes (default all cores); kiss-icp: threads."
     ),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="open3d-multiway: run the pairs on an existing dask cluster, tcp://HOST:PORT."
+    ),
     deskew: bool = typer.Option(
         False, "--deskew", help="kiss-icp: deskew each scan with per-point times from its azimuth."
     ),
@@ -69,6 +72,7 @@ def baseline(
         deskew=deskew,
         kitti_correction=kitti_correction,
         skip_bad_scans=skip_bad_scans,
+        scheduler=scheduler,
         progress=not quiet,
         pose_format=pose_format,
         drive_options={k: v for k, v in {"format": drive_format, "name": name, "topic": topic}.items()

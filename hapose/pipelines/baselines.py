@@ -81,6 +81,7 @@ def run_baseline(
     kitti_correction: bool | None = None,
     skip_bad_scans: bool = False,
     client=None,
+    scheduler: str | None = None,
     progress: bool = True,
     pose_format: str = "kitti",
     drive_options: dict | None = None,
@@ -104,6 +105,9 @@ def run_baseline(
             layout, off for open3d-multiway, as the seed paper ran it, and for any other format).
         skip_bad_scans: leave broken scans out and interpolate their poses instead of failing.
         client: an existing dask client for open3d-multiway (``workers`` is then ignored).
+        scheduler: open3d-multiway: the address (``tcp://HOST:PORT``) of an existing
+            dask.distributed cluster to run the pairs on instead of local processes; its workers
+            read the drive at the same path.
         progress: show progress bars.
         pose_format: ``kitti`` (``XX.txt``) or ``tum`` (``XX.tum``, with ``times.txt``'s
             timestamps); the same poses either way.
@@ -111,7 +115,8 @@ def run_baseline(
             ``timestamps`` and ``gt`` for a drive that is not a KITTI root.
 
     Raises:
-        ConfigError: an unknown method or format, or an invalid option.
+        ConfigError: an unknown method or format, or an invalid option (a ``scheduler`` where no
+            dask scheduler answers).
         DatasetNotFoundError, InvalidDatasetError: a bad drive (see :func:`hapose.datasets.open_drive`).
     """
     from hapose.baselines import (
@@ -121,7 +126,7 @@ def run_baseline(
         make_baseline,
     )
     from hapose.datasets import open_drive
-    from hapose.pipelines.preprocess import dask_client, default_workers
+    from hapose.pipelines.preprocess import check_scheduler, dask_client, default_workers
     from hapose.trajectories import TrajectoryRun
     from hapose.trajectories.files import check_format
 
@@ -130,6 +135,13 @@ def run_baseline(
     check_format(pose_format)
     if method == "open3d-multiway" and deskew:
         raise ConfigError("--deskew: open3d-multiway registers scans as they are; deskewing is a kiss-icp option")
+    if method == "kiss-icp" and scheduler:
+        raise ConfigError(
+            "--scheduler: kiss-icp runs in this process, one scan after the other; a dask cluster runs "
+            "open3d-multiway's pairs (drop --scheduler, or use --workers for kiss-icp's threads)"
+        )
+    if scheduler and client is None:
+        check_scheduler(scheduler)
     seqs = open_drive(kitti_root, sequences=sequences, skip_bad_scans=skip_bad_scans, **(drive_options or {}))
     if kitti_correction is None and not all(seq.kitti_correction for seq in seqs):
         kitti_correction = False  # KITTI's fix belongs to KITTI's own data (docs/drives.md)
@@ -152,9 +164,10 @@ def run_baseline(
     t_all = time.perf_counter()
     with contextlib.ExitStack() as stack:
         dclient = None
-        if method == "open3d-multiway" and (client is not None or n_workers > 1):
-            dclient = client if client is not None else stack.enter_context(dask_client(workers=n_workers))
-            report.workers = len(dclient.scheduler_info().get("workers", {})) or n_workers
+        if method == "open3d-multiway" and (client is not None or scheduler or n_workers > 1):
+            dclient = client if client is not None else stack.enter_context(
+                dask_client(workers=n_workers, scheduler=scheduler))
+            report.workers = len(dclient.scheduler_info(n_workers=-1).get("workers", {})) or n_workers
         baseline = make_baseline(method, config, client=dclient)
         for seq in seqs:
             valid = np.ones(len(seq), dtype=bool)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from hapose.datasets import open_drive
 from hapose.datasets.kitti import KittiSequence, load_scan
-from hapose.errors import CorruptScanError
+from hapose.errors import ConfigError, CorruptScanError
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
 from hapose.store.schema import shard_bounds
@@ -118,16 +118,18 @@ def store_shard(
     num_scans: int,
     skip_bad_scans: bool,
     *results: ScanResult | UnusableScan | None,
+    storage_options: dict | None = None,
 ) -> ShardOutcome:
     """Worker task: write one shard, an unusable scan as a missing one; with an unusable scan and
     not ``skip_bad_scans`` nothing is written (the driver reports it: an error raised here would
-    be logged by every worker as well)."""
+    be logged by every worker as well). ``storage_options``: the store URL's (each worker opens
+    the store's filesystem itself)."""
     start, _ = shard_bounds(shard, num_scans, scans_per_shard)
     unusable = {start + j: r.reason for j, r in enumerate(results) if isinstance(r, UnusableScan)}
     if unusable and not skip_bad_scans:
         return ShardOutcome({}, unusable, written=False)
     scans = [r if isinstance(r, ScanResult) else None for r in results]
-    write_shard(location, name, shard, scans_per_shard, num_scans, scans)
+    write_shard(location, name, shard, scans_per_shard, num_scans, scans, storage_options=storage_options)
     totals = dict.fromkeys(STEPS, 0.0)
     for r in scans:
         if r is not None:
@@ -179,6 +181,31 @@ def _sigint_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def check_scheduler(address: str) -> None:
+    """Check that a dask scheduler answers at ``address`` (``tcp://HOST:PORT``), before anything
+    is read or written: a client that cannot connect waits out its whole timeout, and then
+    fails noisily once more when it is collected.
+
+    Raises:
+        ConfigError: a malformed address, or nothing listening there.
+    """
+    import socket
+
+    from distributed.comm.addressing import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except ValueError as exc:
+        raise ConfigError(f"--scheduler {address}: {exc}; give the scheduler's address, tcp://HOST:PORT") from None
+    try:
+        socket.create_connection((host, port), timeout=10).close()
+    except OSError as exc:
+        raise ConfigError(
+            f"--scheduler {address}: no dask scheduler answers there ({exc.strerror or exc}); start one with "
+            "'dask scheduler' (docs/scale-out.md) or give the address it printed"
+        ) from None
+
+
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None):
     """A dask.distributed client: a local cluster of ``workers`` single-threaded processes
@@ -187,6 +214,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     from distributed import Client, LocalCluster
 
     if scheduler:
+        check_scheduler(scheduler)
         with Client(scheduler) as client:
             yield client
         return
@@ -260,6 +288,7 @@ def run_preprocess(
     progress: bool = True,
     client=None,
     drive_options: dict | None = None,
+    storage_options: dict | None = None,
 ) -> PreprocessReport:
     """Preprocess a drive's sequences into a store, resuming whatever an earlier run left unfinished.
 
@@ -277,16 +306,21 @@ def run_preprocess(
         client: an existing ``distributed.Client`` to use (benchmarks, tests).
         drive_options: :func:`~hapose.datasets.open_drive`'s other arguments (``format``, ``name``,
             ``topic``, ``timestamps``, ``gt``).
+        storage_options: the filesystem's options for a store URL (``s3://``: endpoint, region,
+            credentials), also sent to the dask workers, which write the shards.
 
     Raises:
         HaposeError: bad input (dataset, config/store mismatch, a folder that is not a hapose
-            store, a store another process is writing); nothing is written then. A scan found
+            store, a store another process is writing, no dask scheduler at ``scheduler``);
+            nothing is written then. A scan found
             unusable while preprocessing (``CorruptScanError``) stops the run with its sequence
             incomplete, to be resumed.
     """
+    if scheduler and client is None:
+        check_scheduler(scheduler)  # before the store is created
     drives = open_drive(drive, sequences=sequences, skip_bad_scans=skip_bad_scans, **(drive_options or {}))
     # The writer holds the store's lock until the end of the run, errors and Ctrl-C included.
-    with StoreWriter(store, config, overwrite=overwrite) as writer:
+    with StoreWriter(store, config, overwrite=overwrite, storage_options=storage_options) as writer:
         return _write(drives, writer, store, config, workers, scheduler, skip_bad_scans, progress, client)
 
 
@@ -349,7 +383,10 @@ def _run_tasks(
         left[seq.name] += 1
     configs = {seq.name: sequence_config(seq, config) for seq, _ in todo}
     kinds = {seq.name: seq for seq, _ in todo}
-    futures = []
+    # The futures not yet finished, to cancel on an error. A finished one is dropped here: the
+    # scheduler recomputes a result lost with its worker for as long as a client holds its future,
+    # so holding them all would make a worker lost late in the run redo every shard it had written.
+    unfinished: dict[str, object] = {}
     pending = as_completed()
     queue = iter(todo)
     # Scans the driver reads are handed over this many shards ahead of the writes, so a bag of any
@@ -378,11 +415,12 @@ def _run_tasks(
                 f = client.submit(process_points, raw, seq.scan_origin(i), int(seq.frame_ids[i]), cfg, pure=False)
             scan_keys.add(f.key)
             scans.append(f)
-            futures.append(f)
+            unfinished[f.key] = f
             pending.add(f)
-        w = client.submit(store_shard, location, seq.name, k, S, len(seq), skip_bad_scans, *scans, pure=False)
+        w = client.submit(store_shard, location, seq.name, k, S, len(seq), skip_bad_scans, *scans,
+                          storage_options=writer.storage_options, pure=False)
         shard_of[w.key] = (seq.name, scans)
-        futures.append(w)
+        unfinished[w.key] = w
         pending.add(w)
         bar.update(sum(1 for s in scans if s is None or isinstance(s, UnusableScan)))
 
@@ -398,6 +436,7 @@ def _run_tasks(
     try:
         top_up()
         for fut in pending:
+            unfinished.pop(fut.key, None)
             if fut.status == "error":
                 fut.result()  # re-raises the worker's exception here
             if fut.key in scan_keys:
@@ -405,6 +444,7 @@ def _run_tasks(
                 continue
             name, scans = shard_of.pop(fut.key)
             outcome = fut.result()
+            del fut  # not held while the loop waits for the next one (see unfinished)
             if not outcome.written:
                 advice = UNUSABLE_ADVICE if isinstance(kinds[name], KittiSequence) else UNUSABLE_ADVICE_OTHER
                 raise CorruptScanError(f"{outcome.unusable[min(outcome.unusable)]}; {advice}")
@@ -421,7 +461,7 @@ def _run_tasks(
             if left[name] == 0:
                 writer.finish_sequence(name)
     except BaseException:
-        client.cancel(futures)
+        client.cancel(list(unfinished.values()))
         raise
     finally:
         bar.close()

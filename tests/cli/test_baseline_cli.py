@@ -203,3 +203,57 @@ def test_format_tum_writes_xx_tum_with_the_scan_times(kitti_tree, tmp_path):
     r = invoke("baseline", "kiss-icp", root, tmp_path / "other", "--format", "csv")
     assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected kitti or tum\n")
     assert not (tmp_path / "other").exists()
+
+
+@pytest.mark.kitti
+@pytest.mark.slow
+def test_open3d_multiway_on_a_dask_cluster_equals_the_local_run(kitti_sample, dask_cluster, tmp_path):
+    """Two windows of 07 (6 scans each, sharing scan 4), the pairs on a scheduler and two workers."""
+    from cluster import baseline_args
+
+    local, remote = tmp_path / "local", tmp_path / "cluster"
+    before = sum(dask_cluster.executed().values())
+    r = invoke(*baseline_args(kitti_sample, local), "--workers", 1)
+    assert r.exit_code == 0, r.output
+    r = invoke(*baseline_args(kitti_sample, remote), "--scheduler", dask_cluster.address)
+    assert r.exit_code == 0, r.output
+    assert r.stdout.splitlines()[0].startswith("sequence 07: 10 scans, 2 windows of 6, ")
+    assert (remote / "07.txt").read_bytes() == (local / "07.txt").read_bytes()
+    run = json.loads((remote / "run.json").read_text())
+    assert run["parameters"]["workers"] == 2
+    assert run["sequences"]["07"]["window_graphs"] == json.loads((local / "run.json").read_text())[
+        "sequences"]["07"]["window_graphs"]
+    # 10 scans prepared (and their times read) and 2 x 15 pairs registered, all on the cluster
+    assert sum(dask_cluster.executed().values()) - before == 10 + 10 + 30
+
+
+def free_port() -> int:
+    """A loopback port nothing listens on (just released by the OS)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_scheduler_that_does_not_answer_and_kiss_icp_on_a_cluster(tiny_kitti, tmp_path):
+    address = f"tcp://127.0.0.1:{free_port()}"
+    r = invoke("baseline", "open3d-multiway", tiny_kitti, tmp_path / "out", "--scheduler", address)
+    assert (r.exit_code, r.stderr) == (
+        2,
+        f"error: --scheduler {address}: no dask scheduler answers there (Connection refused); start one with "
+        "'dask scheduler' (docs/scale-out.md) or give the address it printed\n",
+    )
+    r = invoke("baseline", "open3d-multiway", tiny_kitti, tmp_path / "out", "--scheduler", "localhost")
+    assert (r.exit_code, r.stderr) == (
+        2,
+        "error: --scheduler localhost: missing port number in address 'localhost'; give the scheduler's address, "
+        "tcp://HOST:PORT\n",
+    )
+    r = invoke("baseline", "kiss-icp", tiny_kitti, tmp_path / "out", "--scheduler", address)
+    assert (r.exit_code, r.stderr) == (
+        2,
+        "error: --scheduler: kiss-icp runs in this process, one scan after the other; a dask cluster runs "
+        "open3d-multiway's pairs (drop --scheduler, or use --workers for kiss-icp's threads)\n",
+    )
+    assert not (tmp_path / "out").exists()
