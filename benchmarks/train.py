@@ -6,11 +6,18 @@ the median over the steps after two warm-up steps (M: points a scan encodes; R: 
 denser cross-scan reference, 0 for none); peak memory is the process's maximum RSS on CPU and
 ``torch.cuda.max_memory_allocated`` on CUDA.
 
-Usage: ``python benchmarks/train.py [--presets cpu cpu-paper paper] [--steps 8] [--device cpu|cuda] [--store S]``
+Usage: ``python benchmarks/train.py [--presets cpu cpu-paper paper] [--steps 8] [--device cpu|cuda] [--store S]
+[--nproc 1 2] [--repeats 3]``
 
 ``--presets cpu cpu-paper`` gives the cost of the ``cpu`` preset's extensions (cross-scan edges,
 mean pooling, incremental decoder) side by side. A preset may also be given as ``PRESET:FILE.yaml``,
 the preset with that file's ``model`` and ``train`` options over it.
+
+``--nproc 1 2`` trains each preset in 1 and in 2 processes (torchrun on this machine, DDP, the
+preset's batch split between them, each process given its share of the cores as ``hapose train
+--nproc`` gives it) and prints the speed-up of each against 1 process. ``--repeats R`` runs every
+case R times, interleaved (so that the machine's load falls on all of them alike), and reports the
+median over the repeats; peak memory is then rank 0's.
 """
 
 from __future__ import annotations
@@ -42,7 +49,8 @@ def worker(store: str, preset: str, steps: int, device: str, out: str) -> None:
     run = Path(tempfile.mkdtemp(prefix=f"hapose-train-{name}-"))
     if device == "cuda":
         torch.cuda.reset_peak_memory_stats()
-    run_train(store, run, cfg, progress=False)
+    if run_train(store, run, cfg, progress=False).rank:
+        return  # under torchrun: rank 0 logs the rate of all processes
     rates = [json.loads(line)["windows_per_s"] for line in (run / "metrics.jsonl").read_text().splitlines()]
     peak = (
         torch.cuda.max_memory_allocated()
@@ -81,6 +89,8 @@ def main() -> None:
         "--kitti",
         default=os.environ.get("HAPOSE_KITTI_SAMPLE", str(Path(__file__).resolve().parents[1] / "../shared/kitti")),
     )
+    ap.add_argument("--nproc", type=int, nargs="+", default=[1], help="processes per run, e.g. 1 2")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of every case; the median is reported")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--_worker", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -109,37 +119,43 @@ def main() -> None:
             check=True,
             stdout=subprocess.DEVNULL,
         )
+    from hapose.pipelines.train.distributed import threads_per_process
+
+    runs: dict[tuple[str, int], list[dict]] = {}
+    for _ in range(args.repeats):
+        for preset in args.presets:
+            for nproc in args.nproc:
+                out = tempfile.mktemp(suffix=".json")
+                env = dict(os.environ)
+                launch = [sys.executable]
+                if nproc > 1:
+                    launch += ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc)]
+                    env.setdefault("OMP_NUM_THREADS", str(threads_per_process(nproc)))
+                worker_args = ["--store", store, "--steps", str(args.steps), "--device", args.device]
+                subprocess.run([*launch, __file__, *worker_args, "--_worker", preset, out], check=True, env=env)
+                runs.setdefault((preset, nproc), []).append({**json.loads(Path(out).read_text()), "nproc": nproc})
     results = []
-    for preset in args.presets:
-        out = tempfile.mktemp(suffix=".json")
-        subprocess.run(
-            [
-                sys.executable,
-                __file__,
-                "--store",
-                store,
-                "--steps",
-                str(args.steps),
-                "--device",
-                args.device,
-                "--_worker",
-                preset,
-                out,
-            ],
-            check=True,
-        )
-        results.append(json.loads(Path(out).read_text()))
-    print(f"training benchmark on {args.device}, {args.steps} steps per preset (median after 2 warm-up steps)")
+    for repeats in runs.values():
+        rate = statistics.median(r["windows_per_s"] for r in repeats)
+        results.append({**repeats[0], "windows_per_s": rate, "seconds_per_step": repeats[0]["batch_size"] / rate,
+                        "peak_bytes": max(r["peak_bytes"] for r in repeats),
+                        "repeats": [r["windows_per_s"] for r in repeats]})
+    single = {r["preset"]: r["windows_per_s"] for r in results if r["nproc"] == 1}
+    print(
+        f"training benchmark on {args.device}, {args.steps} steps per run (median after 2 warm-up steps), "
+        f"median of {args.repeats} run(s) per case"
+    )
     width = max(7, *(len(r["preset"]) + 1 for r in results))
     print(
-        f"  {'preset':<{width}}{'batch':>6}{'W':>4}{'M':>6}{'R':>6}{'params':>10}"
-        f"{'windows/s':>11}{'s/step':>8}{'peak mem':>11}"
+        f"  {'preset':<{width}}{'procs':>6}{'batch':>6}{'W':>4}{'M':>6}{'R':>6}{'params':>10}"
+        f"{'windows/s':>11}{'s/step':>8}{'vs 1':>7}{'peak mem':>11}"
     )
     for r in results:
+        ratio = f"{r['windows_per_s'] / single[r['preset']]:.2f}x" if r["preset"] in single else "-"
         print(
-            f"  {r['preset']:<{width}}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}"
+            f"  {r['preset']:<{width}}{r['nproc']:>6}{r['batch_size']:>6}{r['window']:>4}{r['num_points']:>6}"
             f"{r['reference_points']:>6}{r['parameters']:>10,}"
-            f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{r['peak_bytes'] / 2**30:>9.2f} GiB"
+            f"{r['windows_per_s']:>11.2f}{r['seconds_per_step']:>8.2f}{ratio:>7}{r['peak_bytes'] / 2**30:>9.2f} GiB"
         )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))

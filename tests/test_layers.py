@@ -32,6 +32,8 @@ ALLOWED = {
     "api": {"errors", "config", "preprocess", "model", "registration", "trajectories", "pipelines"},
     "cli": {"errors", "config", "datasets", "preprocess", "store", "registration", "eval", "pipelines"},
     "__init__": {"errors", "api"},
+    # ``python -m hapose`` (as torchrun starts it): the command line's entry point, like the console script
+    "__main__": {"cli"},
 }
 
 

@@ -66,21 +66,23 @@ class WindowDataset:
         length: items of a random-window dataset (``specs`` None).
         seed: the data seed.
         specs: fixed windows instead of random ones (validation, benchmarks).
+        storage_options: the filesystem's options for a store URL (endpoint, credentials).
     """
 
     def __init__(self, location: str, sequences: list[str], model: ModelConfig, *,
                  augment: AugmentConfig | None = None, length: int = 0, seed: int = 0,
-                 specs: list[WindowSpec] | None = None):
+                 specs: list[WindowSpec] | None = None, storage_options: dict | None = None):
         from hapose.store import PoseStore
 
         self.location = str(location)
+        self.storage_options = storage_options
         self.window = model.window
         self.sampler = ScanSampler(model)
         augment = augment or AugmentConfig.off()
         self.augment = WindowAugmenter(augment)
         self.seed = seed
         self.specs = specs
-        store = PoseStore(self.location)
+        store = PoseStore(self.location, storage_options=storage_options)
         self.sequences = list(sequences)
         self._poses = {}
         starts = {}
@@ -104,7 +106,7 @@ class WindowDataset:
         if name not in self._opened:
             from hapose.store import PoseStore
 
-            self._opened[name] = PoseStore(self.location).sequence(name)
+            self._opened[name] = PoseStore(self.location, storage_options=self.storage_options).sequence(name)
         return self._opened[name]
 
     def spec(self, index: int, rng: np.random.Generator) -> WindowSpec:

@@ -151,10 +151,15 @@ class ValidationHook(Hook):
 
 class CheckpointHook(Hook):
     """Every ``every`` steps, ``step_XXXXXXX.pt`` and ``last.pt`` (written atomically): the run's
-    own record (``record``: version, config, store), the trainer's state and every hook's."""
+    own record (``record``: version, config, store), the trainer's state and every hook's.
 
-    def __init__(self, directory: Path, record: dict, *, every: int, last_step: int):
+    In a distributed run every rank has one, since the ranks' RNG states are gathered when a
+    checkpoint is due; ``write`` (rank 0 alone) writes the files.
+    """
+
+    def __init__(self, directory: Path, record: dict, *, every: int, last_step: int, write: bool = True):
         self.directory, self.record, self.every, self.last_step = directory, record, every, last_step
+        self.write = write
 
     def after_step(self) -> None:
         from hapose.model.checkpoint import write_checkpoint
@@ -162,7 +167,10 @@ class CheckpointHook(Hook):
         step = self.trainer.step
         if not due(step, self.every, self.last_step):
             return
-        state = {**self.record, **self.trainer.state_dict(), "ema": None}
+        rng_states = self.trainer.rng_states()
+        if not self.write:
+            return
+        state = {**self.record, **self.trainer.state_dict(rng_states), "ema": None}
         for hook in self.trainer.hooks:
             state.update(hook.state_dict())
         write_checkpoint(self.directory / f"step_{step:07d}.pt", state)

@@ -9,10 +9,16 @@ events). ``config.yaml``'s header and the checkpoints record the run's ``--set``
 (seed, s), and the optimizer, scheduler and RNG states are restored. A resumed run may have
 another length (``train.steps``: the learning rate follows the schedule of the new length from the
 checkpoint's step on) or device (``train.device``); any other change is refused.
+
+Under torchrun the run is distributed (:mod:`~hapose.pipelines.train.distributed`): each rank draws
+its share of every batch, DDP averages the gradients, and rank 0 alone writes ``RUN_DIR``, validates
+and shows progress. The checkpoints are those of one process (the plain network's weights), so a
+run resumes with any number of processes: the windows of step s do not depend on it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Sequence
@@ -32,7 +38,8 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class TrainReport:
-    """What a run did: its folder, steps, last loss, time, rate and latest validation."""
+    """What a run did: its folder, steps, last loss, time, rate (of all processes) and latest
+    validation; ``rank`` of ``processes`` (rank 0 validates: the others have no validation)."""
 
     run_dir: Path
     steps: int
@@ -40,19 +47,8 @@ class TrainReport:
     seconds: float
     windows_per_second: float
     last_validation: ValidationResult | None = None
-
-
-class _StepSampler:
-    """Indices ``start, start + 1, ...``: item i of the random-window dataset is batch i // B."""
-
-    def __init__(self, start: int, stop: int):
-        self.start, self.stop = start, stop
-
-    def __iter__(self):
-        return iter(range(self.start, self.stop))
-
-    def __len__(self):
-        return self.stop - self.start
+    rank: int = 0
+    processes: int = 1
 
 
 def _sequences(store, location, tcfg) -> list[str]:
@@ -142,6 +138,7 @@ def run_train(
     progress: bool = True,
     set_options: Sequence[str] = (),
     tensorboard: bool = False,
+    storage_options: dict | None = None,
 ) -> TrainReport:
     """Train the network on a store; see the module docstring for what ``run_dir`` receives.
 
@@ -154,12 +151,16 @@ def run_train(
         set_options: the ``--set`` options ``config`` was resolved with (``train.lr=3e-4``), kept
             in ``config.yaml``'s header and in the checkpoints, and named when a resume is refused.
         tensorboard: write the metrics also as TensorBoard events into ``run_dir/tensorboard/``.
+        storage_options: the filesystem's options for a store URL (endpoint, credentials); each
+            DataLoader worker opens the store with them.
 
     Raises:
         MissingDependencyError: ``tensorboard`` without the tensorboard package (before anything
             is read or written).
         HaposeError: an empty store, sequences too short for a window, unknown validation
             sequences, a run folder already in use, or a checkpoint from another config or store.
+        ConfigError: under torchrun, a ``train.batch_size`` that the processes cannot share evenly,
+            or more processes on ``cuda`` than GPUs.
     """
     from hapose.pipelines.train.hooks import require_tensorboard
 
@@ -169,6 +170,7 @@ def run_train(
     from torch.utils.data import DataLoader
 
     from hapose.model import HAPoseNet, read_checkpoint, resolve_device
+    from hapose.pipelines.train import distributed
     from hapose.pipelines.train.data import WindowDataset, collate, raise_worker_failures
     from hapose.pipelines.train.hooks import (
         CheckpointHook,
@@ -185,10 +187,12 @@ def run_train(
     from hapose.store import PoseStore
 
     mcfg, tcfg = config.model, config.train
-    store = PoseStore(store_location)
+    share = distributed.local_batch_size(tcfg.batch_size, distributed.Ranks.from_env().world_size)
+    store = PoseStore(store_location, storage_options=storage_options)
     train_seqs = _sequences(store, store_location, tcfg)
     ds = WindowDataset(
-        str(store_location), train_seqs, mcfg, augment=tcfg.augment, length=tcfg.steps * tcfg.batch_size, seed=tcfg.seed
+        str(store_location), train_seqs, mcfg, augment=tcfg.augment, length=tcfg.steps * tcfg.batch_size,
+        seed=tcfg.seed, storage_options=storage_options,
     )
     if not ds.strides:
         longest = max(train_seqs, key=lambda s: store.sequence(s).num_scans)
@@ -211,40 +215,50 @@ def run_train(
             raise HaposeError(f"{run_dir} has no checkpoints/last.pt to resume from; start it without --resume")
     elif last.is_file():
         raise HaposeError(f"{run_dir} already holds a run; pass --resume to continue it or choose a new RUN_DIR")
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
 
     device = resolve_device(tcfg.device)
+    # Every rank has checked the run folder when they have all joined: only then does rank 0 write.
+    ranks = distributed.start(device)
+    main = ranks.is_main
+    if main:
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
     start_state = None
     if resume:
         start_state = read_checkpoint(last, device)
         _check_resumable(start_state, last, resolved, store, store_location, set_options)
     start_step = int(start_state["step"]) if start_state else 0
-    (run_dir / "config.yaml").write_text(_config_header(set_options) + dump_yaml(config))
+    if main:
+        (run_dir / "config.yaml").write_text(_config_header(set_options) + dump_yaml(config))
 
     torch.manual_seed(tcfg.seed)
     model = HAPoseNet(mcfg).to(device)
+    if ranks.rank:
+        # the same initial weights on every rank, then a generator of its own (dropout)
+        torch.manual_seed(tcfg.seed + ranks.rank)
     opt, sched = build_optimizer(model, tcfg)
     loader = DataLoader(
         ds,
-        batch_size=tcfg.batch_size,
-        sampler=_StepSampler(start_step * tcfg.batch_size, tcfg.steps * tcfg.batch_size),
+        batch_size=share,
+        sampler=distributed.StepSampler(start_step, tcfg.steps, tcfg.batch_size, ranks.rank, ranks.world_size),
         num_workers=tcfg.num_workers,
         persistent_workers=False,
         collate_fn=collate,
         prefetch_factor=4 if tcfg.num_workers else None,
     )
-    with MetricsLog(run_dir / "metrics.jsonl") as log:
+    # The other ranks only step (and share their RNG states with rank 0's checkpoints).
+    with MetricsLog(run_dir / "metrics.jsonl") if main else contextlib.nullcontext() as log:
         # Small CPU batches make the weights jitter from step to step (the predicted scale of a
         # window moved by a factor of 2 between checkpoints): validation and prediction use an average.
-        ema = EMAHook(model, tcfg.ema_decay) if tcfg.ema_decay else None
-        metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
-        hooks = [*([ema] if ema else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
-        if tensorboard:
+        ema = EMAHook(model, tcfg.ema_decay) if tcfg.ema_decay and main else None
+        hooks, validation = [], None
+        if main:
+            metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
+            hooks = [*([ema] if ema else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
+        if tensorboard and main:
             hooks.append(TensorBoardHook(log, run_dir / "tensorboard"))
-        validation = None
-        if val_specs:
+        if val_specs and main:
             val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1,
-                                   specs=val_specs)
+                                   specs=val_specs, storage_options=storage_options)
             guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
             validation = ValidationHook(val_ds, guesses, ema.module if ema else model, log, every=tcfg.val_every,
                                         last_step=tcfg.steps, batch_size=tcfg.batch_size, device=device)
@@ -253,9 +267,11 @@ def run_train(
         record = {"hapose_version": hapose.__version__, "config": resolved, "store_fingerprint": store.fingerprint,
                   "preprocess_config": store.attrs["preprocess_config"], "channels": store.channels,
                   "set_options": list(set_options)}
-        hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps))
+        hooks.append(CheckpointHook(ckpt_dir, record, every=tcfg.checkpoint_every, last_step=tcfg.steps,
+                                    write=main))
         trainer = Trainer(model, opt, sched, raise_worker_failures(loader), loss=tcfg.loss, device=device,
-                          amp=tcfg.amp, grad_clip=tcfg.grad_clip, hooks=hooks, source=str(store_location))
+                          amp=tcfg.amp, grad_clip=tcfg.grad_clip, hooks=hooks, source=str(store_location),
+                          ranks=ranks)
         if start_state is not None:
             trainer.load_state_dict(start_state)
             # a resumed run of another length: the schedule of the new length, from this step on
@@ -263,6 +279,7 @@ def run_train(
         t_start = time.perf_counter()
         trainer.train()
     seconds = time.perf_counter() - t_start
+    distributed.stop(ranks)
     done = trainer.step - start_step
     return TrainReport(
         run_dir,
@@ -271,4 +288,6 @@ def run_train(
         seconds,
         done * tcfg.batch_size / seconds if seconds else 0.0,
         validation.last if validation is not None else None,
+        ranks.rank,
+        ranks.world_size,
     )

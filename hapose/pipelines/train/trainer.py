@@ -4,6 +4,10 @@
 mixed precision on CUDA). What a run does around the steps (moving average, metrics, progress,
 validation, checkpoints) is a :class:`Hook`, called in order after every step; a hook reads the
 trainer's state and never changes how a step is computed.
+
+Under torchrun each rank runs a trainer on its share of the batch (:mod:`.distributed`): the
+network is wrapped in DDP, which averages the gradients, and the loss a step reports is the mean
+over the ranks, as one process would compute it over the whole batch.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from dataclasses import dataclass
 
 from hapose.errors import HaposeError
 from hapose.model.loss import LossConfig
+from hapose.pipelines.train.distributed import PeerStoppedError, Ranks, all_gather, all_mean, another_rank_failed
 
 
 @dataclass(frozen=True)
@@ -87,13 +92,25 @@ class Trainer:
         grad_clip: the gradients' norm is clipped to this.
         hooks: called in this order after every step.
         source: the store the batches are read from, as errors name it.
+        ranks: this process's rank (:class:`~hapose.pipelines.train.distributed.Ranks`); when
+            distributed, ``loader`` gives this rank's share of each batch and the steps go
+            through DDP. ``model`` stays the plain network (hooks and checkpoints use it).
     """
 
     def __init__(self, model, optimizer, scheduler, loader, *, loss: LossConfig, device: str, amp: bool,
-                 grad_clip: float, hooks: list[Hook] = (), source: str = "the store"):
+                 grad_clip: float, hooks: list[Hook] = (), source: str = "the store", ranks: Ranks | None = None):
         import torch
 
         self.model, self.optimizer, self.scheduler, self.loader = model, optimizer, scheduler, loader
+        self.ranks = ranks or Ranks()
+        self.network = model
+        if self.ranks.distributed:
+            from torch.nn.parallel import DistributedDataParallel
+
+            # every parameter gets a gradient at every step (no unused-parameter search)
+            self.network = DistributedDataParallel(
+                model, device_ids=[self.ranks.local_rank] if device == "cuda" else None
+            )
         self.loss_cfg, self.device, self.grad_clip, self.source = loss, device, grad_clip, source
         self.step = 0
         self.last: StepResult | None = None
@@ -114,6 +131,11 @@ class Trainer:
                 self.step += 1
                 for hook in self.hooks:
                     hook.after_step()
+        except RuntimeError as exc:
+            # A collective broken by a rank that stopped: that rank says why.
+            if self.ranks.distributed and another_rank_failed():
+                raise PeerStoppedError(f"rank {self.ranks.rank}: another rank stopped at step {self.step + 1}") from exc
+            raise
         finally:
             for hook in self.hooks:
                 hook.after_train()
@@ -132,7 +154,7 @@ class Trainer:
         inputs = batch["scans"].inputs(self.device)
         gt = batch["poses"].to(self.device, non_blocking=True)
         with torch.autocast(device_type=self.device, dtype=self.amp_dtype, enabled=self.use_amp):
-            pred = self.model(**inputs)
+            pred = self.network(**inputs)
         loss, parts = pose_loss(pred, gt, self.loss_cfg)
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(loss).backward()
@@ -141,9 +163,13 @@ class Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
         self.scheduler.step()
-        value = float(loss.detach())
+        value, translation, rotation = float(loss.detach()), parts["translation"], parts["rotation"]
+        if self.ranks.distributed:
+            value, translation, rotation = all_mean([value, translation, rotation], self.device)
         if not math.isfinite(value):
             bad = _nonfinite_inputs(batch, inputs, gt)
+            if self.ranks.distributed:  # every rank is here (the mean is not finite): all name the same windows
+                bad = next((b for b in all_gather(bad) if b), "")
             if bad:
                 raise HaposeError(
                     f"training step {self.step + 1}: the loss is {value} because {bad} of {self.source}; "
@@ -153,16 +179,26 @@ class Trainer:
             raise HaposeError(
                 f"training diverged at step {self.step + 1} (loss {value}); lower train.lr or raise warmup_steps"
             )
-        return StepResult(value, parts["translation"], parts["rotation"], float(grad_norm),
-                          self.scheduler.get_last_lr()[0], int(gt.shape[0]))
+        return StepResult(value, translation, rotation, float(grad_norm), self.scheduler.get_last_lr()[0],
+                          int(gt.shape[0]) * self.ranks.world_size)
 
-    def state_dict(self) -> dict:
-        """The trainer's part of a checkpoint: step, weights, optimiser, scheduler, scaler, RNG."""
+    def rng_states(self) -> list | None:
+        """Every rank's torch RNG state, in rank order (a collective: every rank calls it at the
+        same step); None for a single process, whose state :meth:`state_dict` keeps alone."""
         import torch
 
+        return all_gather(torch.get_rng_state()) if self.ranks.distributed else None
+
+    def state_dict(self, rng_states: list | None = None) -> dict:
+        """The trainer's part of a checkpoint: step, weights, optimiser, scheduler, scaler, RNG
+        (with ``rng_states``, :meth:`rng_states` of a distributed run, also each rank's)."""
+        import torch
+
+        rng = {"torch": torch.get_rng_state()}
+        if rng_states is not None:
+            rng["ranks"] = rng_states
         return {"step": self.step, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "scheduler": self.scheduler.state_dict(), "scaler": self.scaler.state_dict(),
-                "rng": {"torch": torch.get_rng_state()}}
+                "scheduler": self.scheduler.state_dict(), "scaler": self.scaler.state_dict(), "rng": rng}
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from :meth:`state_dict`'s record (and each hook's) exactly."""
@@ -175,7 +211,11 @@ class Trainer:
         # and the RNG state read onto a GPU goes back to the CPU generator it came from.
         if state["scaler"] or not self.scaler.is_enabled():
             self.scaler.load_state_dict(state["scaler"])
-        torch.set_rng_state(state["rng"]["torch"].cpu())
+        # Rank r continues rank r's generator of the run it resumes; a rank that run did not have
+        # keeps the one it was seeded with (see run_train).
+        states = state["rng"].get("ranks") or [state["rng"]["torch"]]
+        if self.ranks.rank < len(states):
+            torch.set_rng_state(states[self.ranks.rank].cpu())
         self.step = int(state["step"])
         for hook in self.hooks:
             hook.load_state_dict(state)
