@@ -7,9 +7,13 @@ Measures, side by side in one run, repeated (medians over the repeats, pairs int
 * ``compute``: the same steps on one thread with no IO at all: the per-scan compute cost a dask
   worker pays, the yardstick for overhead;
 * ``hapose-1`` / ``hapose-2``: ``run_preprocess`` with 1 and 2 dask workers (cluster already up;
-  its start-up time is reported on its own), writing a fresh zarr store each time.
+  its start-up time is reported on its own), writing a fresh zarr store each time;
+* normals methods, when the config's ``normals.method`` is not today's ``open3d``: every scan
+  preprocessed with both (``preprocess_scan``, one thread, scans already in memory, which goes
+  first alternating), whole-scan and normals times, and the angles between the two's normals.
 
-Usage: ``python benchmarks/preprocess.py [--kitti ../shared/kitti] [--config paper] [--repeats 3]``
+Usage: ``python benchmarks/preprocess.py [--kitti ../shared/kitti] [--config paper] [--repeats 3]
+[--methods-only] [--method open3d-zorder]``
 """
 
 from __future__ import annotations
@@ -64,6 +68,103 @@ def compute_only(seqs, cfg) -> tuple[int, dict[str, float]]:
     return n, steps
 
 
+def angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(N,)`` degrees between rows of two ``(N, 3)`` normals, a flip counting 180; atan2 rather
+    than arccos, which reads 0.02 deg between two equal float32 unit vectors."""
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.sum(a * b, axis=1)))
+
+
+def compare_methods(seqs, cfg, repeats: int) -> dict | None:
+    """Today's normals method (``open3d``) against ``cfg``'s, side by side on one thread.
+
+    Returns:
+        ms per scan (per-scan means, median over the repeats) of each, the speed-ups, the angles
+        between their normals (first repeat, every valid point) and the KITTI 00-10 extrapolation;
+        ``None`` when ``cfg`` uses ``open3d`` itself.
+    """
+    import open3d as o3d
+
+    from hapose.preprocess import preprocess_scan
+
+    method = cfg.normals.method
+    if method == "open3d":
+        return None
+    configs = {"open3d": cfg.model_copy(update={"normals": cfg.normals.model_copy(update={"method": "open3d"})}),
+               method: cfg}
+    names = list(configs)
+    scans = [(seq.load_scan(i), int(seq.frame_ids[i])) for seq in seqs for i in range(len(seq))]
+    per_scan: dict[str, dict[str, list[float]]] = {m: {"whole": [], "whole_cpu": [], "normals": []} for m in names}
+    angles, identical = [], []
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        for m in names:  # warm-up
+            preprocess_scan(*scans[0], configs[m])
+        for rep in range(repeats):
+            sums = {m: dict.fromkeys(per_scan[m], 0.0) for m in names}
+            for j, (raw, frame) in enumerate(scans):
+                results = {}
+                for m in names if (j + rep) % 2 == 0 else names[::-1]:
+                    wall, cpu = time.perf_counter(), time.thread_time()
+                    r = preprocess_scan(raw, frame, configs[m])
+                    sums[m]["whole_cpu"] += time.thread_time() - cpu
+                    sums[m]["whole"] += time.perf_counter() - wall
+                    sums[m]["normals"] += r.seconds["normals"]
+                    results[m] = r
+                if rep == 0:
+                    a, b = results["open3d"], results[method]
+                    assert a.num_points == b.num_points and np.array_equal(a.points[:, :3], b.points[:, :3])
+                    na, nb = a.points[: a.num_points, 3:6], b.points[: b.num_points, 3:6]
+                    angles.append(angles_deg(na, nb))
+                    identical.append((na == nb).all(axis=1))
+            for m in names:
+                for k, v in sums[m].items():
+                    per_scan[m][k].append(v / len(scans))
+    finally:
+        o3d.utility.set_max_threads(threads)
+    ang, same = np.concatenate(angles), np.concatenate(identical)
+    ms = {m: {k: statistics.median(v) * 1000 for k, v in per_scan[m].items()} for m in names}
+    return {
+        "reference": "open3d",
+        "method": method,
+        "scans": len(scans),
+        "repeats": repeats,
+        "ms_per_scan": ms,
+        "speedup": {k: ms["open3d"][k] / ms[method][k] for k in ms[method]},
+        "angle_deg": {
+            "points": int(len(ang)),
+            "median": float(np.median(ang)),
+            "p99": float(np.percentile(ang, 99)),
+            "max": float(ang.max()),
+            "within_2_deg": float(np.mean(ang <= 2.0)),
+            "bit_identical": float(np.mean(same)),
+        },
+        # 16 one-thread workers on 16 cores scaling linearly, compute only (no reading, writing or
+        # dask overhead: the hapose-1 vs compute figure measures that)
+        "kitti_00_10_16_cores_minutes": {m: KITTI_00_10_SCANS * ms[m]["whole"] / 1000 / 16 / 60 for m in names},
+    }
+
+
+def print_methods(f: dict) -> None:
+    print(f"  normals methods, {f['scans']} scans on one thread, median of {f['repeats']} runs (ms/scan):")
+    for m, v in f["ms_per_scan"].items():
+        print(f"    {m:<14} whole {v['whole']:6.1f} (cpu {v['whole_cpu']:6.1f})   normals {v['normals']:6.1f}")
+    s = f["speedup"]
+    print(
+        f"    {f['method']} vs open3d: whole {s['whole']:.2f}x (cpu {s['whole_cpu']:.2f}x), "
+        f"normals {s['normals']:.2f}x   (target: whole >= 2x)"
+    )
+    a = f["angle_deg"]
+    print(
+        f"    angle to open3d's normals ({a['points']} points): median {a['median']:.3g} deg, "
+        f"p99 {a['p99']:.3g}, max {a['max']:.3g}; within 2 deg {a['within_2_deg'] * 100:.2f} % "
+        f"(target >= 99 %), bit-identical {a['bit_identical'] * 100:.2f} %"
+    )
+    minutes = ", ".join(f"{m} {v:.1f} min" for m, v in f["kitti_00_10_16_cores_minutes"].items())
+    print(f"    KITTI 00-10 ({KITTI_00_10_SCANS} scans) on 16 cores, compute only, linear scaling: {minutes}")
+
+
 def dir_size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
@@ -78,6 +179,8 @@ def main() -> None:
     ap.add_argument("--config", default="paper")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("--methods-only", action="store_true", help="only the normals methods side by side")
+    ap.add_argument("--method", help="normals.method instead of the config's (e.g. open3d-zorder with --config fast)")
     args = ap.parse_args()
 
     from hapose.datasets import open_kitti
@@ -85,7 +188,19 @@ def main() -> None:
     from hapose.preprocess import load_preprocess_config
 
     cfg = load_preprocess_config(args.config)
+    if args.method:
+        normals = type(cfg.normals).model_validate({**cfg.normals.model_dump(), "method": args.method})
+        cfg = cfg.model_copy(update={"normals": normals})
     seqs = open_kitti(args.kitti)
+    if args.methods_only:
+        methods = compare_methods(seqs, cfg, args.repeats)
+        if methods is None:
+            raise SystemExit(f"config '{args.config}' uses normals.method open3d: nothing to compare")
+        print(f"preprocess benchmark, config '{args.config}'")
+        print_methods(methods)
+        if args.json:
+            args.json.write_text(json.dumps({"config": args.config, "normals_methods": methods}, indent=2))
+        return
     names = [s.name for s in seqs]
     scans = sum(len(s) for s in seqs)
     raw_bytes = sum(p.stat().st_size for s in seqs for p in s.scan_paths)
@@ -179,6 +294,9 @@ def main() -> None:
         f"(compute {compute_per_scan * 1000:.0f} ms/scan, +{overhead * 100:.0f} % overhead, "
         f"{efficiency * 100:.0f} % parallel efficiency)"
     )
+    figures["normals_methods"] = methods = compare_methods(seqs, cfg, args.repeats)
+    if methods is not None:
+        print_methods(methods)
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
 

@@ -19,6 +19,8 @@ preprocess:
   normals:
     radius: 0.5
     max_nn: 30
+    # the same normals as the default method, open3d, about 1.5x faster here (docs/store.md)
+    method: open3d-zorder
   padding:
     max_points: 80000
     # a scan left with fewer points is an error, or missing with --skip-bad-scans (docs/store.md)

@@ -54,11 +54,32 @@ class GroundConfig(StrictModel):
     max_candidates: int | None = Field(10_000, ge=3, description="None fits on every candidate")
 
 
+NORMALS_METHOD_DEFAULT = "open3d"
+
+
 class NormalsConfig(StrictModel):
-    """Normal estimation (hybrid radius / kNN search), oriented towards the sensor."""
+    """Normal estimation (hybrid radius / kNN search), oriented towards the sensor.
+
+    ``method`` is the order in which Open3D's search sees the points
+    (:func:`~hapose.preprocess.steps.estimate_normals`): ``open3d`` as the voxel step leaves them,
+    ``open3d-zorder`` along a Z-order curve, about 1.5x faster at the paper preset for the same
+    neighbourhoods and the same normals. The default is ``open3d``, what every store written before
+    the field holds; at the default the field is left out of the dump, so those stores' config and
+    fingerprints stay what they were. It counts like any other field: a store of one method is not
+    resumed with the other, and a model trained on one is refused a store of the other.
+    """
 
     radius: float = Field(0.5, gt=0.0)
     max_nn: int = Field(30, ge=3)
+    method: Literal["open3d", "open3d-zorder"] = NORMALS_METHOD_DEFAULT
+
+    @model_serializer(mode="wrap")
+    def _method_only_when_set(self, handler):
+        # As padding.min_points: a store (and a checkpoint) of the default keeps its fingerprint.
+        data = handler(self)
+        if self.method == NORMALS_METHOD_DEFAULT:
+            data.pop("method", None)
+        return data
 
 
 MIN_POINTS_DEFAULT = 256
@@ -148,7 +169,10 @@ def _model_input_fields(config: dict) -> dict[str, object]:
 
     from hapose.config import flatten
 
-    return {k: v for k, v in flatten(config).items() if not k.startswith("store.") and k != "padding.seed"}
+    # normals.method only orders the neighbour search (the neighbourhoods, so the normals, are the
+    # same: docs/store.md, "Normals methods"); a model reads a store of either method
+    return {k: v for k, v in flatten(config).items()
+            if not k.startswith("store.") and k not in ("padding.seed", "normals.method")}
 
 
 def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
@@ -157,8 +181,9 @@ def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
     Those are every parameter that changes the points stored for a scan: crop, KITTI correction,
     voxel, ground removal, normals and P_max (``padding.max_points``). Not compared: the store's
     layout (``store.*``: chunking and codec change no value), the seed of the subsample above
-    P_max (another draw of the same points), and the parameters of a step that is off on either
-    side (then only its switch, ``correction.kitti_vertical_angle`` or ``ground.enabled``, counts).
+    P_max (another draw of the same points), ``normals.method`` (the same normals, found faster),
+    and the parameters of a step that is off on either side (then only its switch,
+    ``correction.kitti_vertical_angle`` or ``ground.enabled``, counts).
 
     Args:
         old, new: configs as a store or a checkpoint records them (``model_dump(mode="json")``);

@@ -122,7 +122,7 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
         pts = remove_plane(pts, plane, g.distance_threshold)
     counts["ground"] = len(pts)
     lap("ground")
-    pts = estimate_normals(pts, config.normals.radius, config.normals.max_nn)
+    pts = estimate_normals(pts, config.normals.radius, config.normals.max_nn, config.normals.method)
     lap("normals")
     padded, count = pad_points(pts, config.padding.max_points, seed)
     lap("padding")

@@ -176,29 +176,81 @@ def remove_plane(points: np.ndarray, plane: np.ndarray | None, distance_threshol
     return points[dist >= distance_threshold]
 
 
-def estimate_normals(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
-    """Open3D normal estimation (PCA over a hybrid radius/kNN neighbourhood), each normal
-    oriented towards the sensor at the origin.
+NORMALS_METHODS = ("open3d", "open3d-zorder")
+"""Values of ``normals.method``: the order in which Open3D's search sees a scan's points (see
+:func:`estimate_normals`)."""
+
+_ZORDER_BITS = 21  # bits per axis: three of them fill 63 bits of a uint64 code
+
+
+def _spread_bits(v: np.ndarray) -> np.ndarray:
+    """Insert two zero bits after each of the low 21 bits of ``v`` (uint64): the Morton interleave."""
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def zorder_permutation(xyz: np.ndarray, cell: float) -> np.ndarray:
+    """The order of points along a Z-order (Morton) curve over cubic cells of ``cell`` metres.
+
+    Points close in space are mostly close in this order, so a search that walks the points in it
+    reads memory nearly in sequence.
+
+    Args:
+        xyz: ``(N, 3)`` finite coordinates, ``N >= 1``.
+        cell: cell edge in metres; points of one cell keep their relative order (a stable sort).
+
+    Returns:
+        ``(N,)`` indices into ``xyz``; the same for the same input on any machine.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    cells = np.floor((xyz - xyz.min(axis=0)) / cell)
+    # Beyond 2**21 cells along an axis (105 km at 5 cm) the far cells merge: still an order, less local.
+    q = np.minimum(cells, 2**_ZORDER_BITS - 1).astype(np.uint64)
+    code = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << np.uint64(1)) | (_spread_bits(q[:, 2]) << np.uint64(2))
+    return np.argsort(code, kind="stable")
+
+
+def estimate_normals(points: np.ndarray, radius: float, max_nn: int, method: str = "open3d") -> np.ndarray:
+    """Open3D normal estimation (PCA over a hybrid search: the ``max_nn`` nearest neighbours
+    within ``radius``), each normal oriented towards the sensor at the origin.
+
+    ``method`` is the order in which Open3D sees the points, which changes its speed, not the
+    neighbourhoods: ``"open3d"`` as given (the voxel step leaves them in hash order, which makes
+    the KD-tree search jump about memory); ``"open3d-zorder"`` along a Z-order curve
+    (:func:`zorder_permutation`, cells of ``radius / 10``), about 1.5x faster on a paper-preset
+    scan, the normals put back in the points' order. The two give the same normals bit for bit
+    (all 41 scans of the KITTI sample at the paper preset); they could differ only where two
+    neighbours are exactly as far for the ``max_nn``-th place.
 
     Args:
         points: ``(N, 4)`` x y z reflectance.
+        method: one of :data:`NORMALS_METHODS`.
 
     Returns:
-        ``(N, 7)`` float32 x y z nx ny nz reflectance (:data:`CHANNELS`), unit normals; a point
-        with too few neighbours gets a zero normal.
+        ``(N, 7)`` float32 x y z nx ny nz reflectance (:data:`CHANNELS`) in the order of
+        ``points``, unit normals; a point with fewer than 3 neighbours gets Open3D's fallback
+        ``(0, 0, 1)``, turned towards the sensor like the others.
     """
     import open3d as o3d
 
+    if method not in NORMALS_METHODS:
+        raise ValueError(f"unknown normals method {method!r}; expected one of {', '.join(NORMALS_METHODS)}")
     out = np.zeros((len(points), 7), dtype=np.float32)
     out[:, :3] = points[:, :3]
     out[:, 6] = points[:, 3]
     if len(points) == 0:
         return out
-    pcd = _to_o3d(points[:, :3])
+    order = zorder_permutation(points[:, :3], radius / 10) if method == "open3d-zorder" else None
+    pcd = _to_o3d(points[:, :3] if order is None else points[order, :3])
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
     pcd.orient_normals_towards_camera_location(np.zeros(3))
-    normals = np.asarray(pcd.normals)
-    out[:, 3:6] = np.nan_to_num(normals, nan=0.0)
+    normals = np.nan_to_num(np.asarray(pcd.normals), nan=0.0)
+    if order is None:
+        out[:, 3:6] = normals
+    else:
+        out[order, 3:6] = normals
     return out
 
 

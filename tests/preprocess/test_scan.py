@@ -65,7 +65,10 @@ def test_presets_load_and_unknown_keys_fail(tmp_path):
 
 
 def test_config_defaults_are_the_paper_preset():
-    assert PreprocessConfig() == load_preprocess_config("paper")
+    # but for normals.method: the default is the method stores hold that were written before it
+    paper = load_preprocess_config("paper")
+    assert paper.normals.method == "open3d-zorder" and PreprocessConfig().normals.method == "open3d"
+    assert PreprocessConfig.model_validate({"normals": {"method": "open3d-zorder"}}) == paper
 
 
 def test_min_points_default_floor_and_presets(tmp_path):
