@@ -130,7 +130,8 @@ def write_cloud_folder(kitti_root: Path, out: Path, suffix: str, *, seq: str = "
             q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
             rows = [f"{t:.6f} " + " ".join(f"{v:.12e}" for v in (*P[:3, 3], *qi))
                     for t, P, qi in zip(k.timestamps, T, q)]
-        (out / "poses.txt").write_text("# GT\n" + "\n".join(rows) + "\n")
+        header = "# GT: timestamp tx ty tz qx qy qz qw\n" if gt == "tum" else ""  # evo allows TUM comments
+        (out / "poses.txt").write_text(header + "\n".join(rows) + "\n")
     return out
 
 

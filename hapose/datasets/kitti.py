@@ -314,7 +314,7 @@ def _open_sequence(root: Path, name: str, skip_bad_scans: bool) -> KittiSequence
     has_gt = poses_path.exists()
     poses_velo = None
     if has_gt:
-        T_cam0_0_cam0_i = _read_pose_rows(poses_path, len(scan_paths))
+        T_cam0_0_cam0_i = read_pose_rows(poses_path, len(scan_paths))
         poses_velo = relative_to_first(change_frame(T_cam0_0_cam0_i, T_cam0_velo))
     else:
         logger.info("no ground truth for sequence %s (%s absent)", name, poses_path)
@@ -421,8 +421,9 @@ def _read_times(path: Path, num_scans: int, name: str) -> np.ndarray:
     return times
 
 
-def _read_pose_rows(path: Path, num_scans: int) -> np.ndarray:
-    """``(F, 4, 4)`` float64 ``T_cam0_0_cam0_i`` of ``poses/XX.txt``, validated against the F scans."""
+def read_pose_rows(path: Path, num_scans: int | None) -> np.ndarray:
+    """``(F, 4, 4)`` float64 ``T_cam0_0_cam0_i`` of ``poses/XX.txt`` (or any KITTI pose file),
+    validated against the F scans (``num_scans``; None: any count)."""
     rows = []
     for lineno, line in read_text_lines(path, "the sequence's KITTI ground truth, 12 numbers per line"):
         parts = line.split()
@@ -430,16 +431,8 @@ def _read_pose_rows(path: Path, num_scans: int) -> np.ndarray:
             raise InvalidDatasetError(
                 f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row"
             )
-        try:
-            row = [float(x) for x in parts]
-        except ValueError:
-            raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
-        if not np.isfinite(row).all():
-            raise InvalidDatasetError(
-                f"{path}:{lineno} has non-finite values ({non_finite(parts)}); KITTI pose rows hold 12 finite numbers"
-            )
-        rows.append(row)
-    if len(rows) != num_scans:
+        rows.append(number_row(path, lineno, parts, "KITTI pose rows hold 12"))
+    if num_scans is not None and len(rows) != num_scans:
         raise InvalidDatasetError(
             f"{path} has {len(rows)} poses but the sequence holds {num_scans} scans; "
             "a KITTI pose file needs one line per scan"
@@ -451,6 +444,18 @@ def _read_pose_rows(path: Path, num_scans: int) -> np.ndarray:
             f"{path}:{int(bad[0]) + 1} is not a rigid transform (rotation not orthonormal)"
         )
     return T
+
+
+def number_row(path: Path, lineno: int, parts: list[str], rows: str) -> list[float]:
+    """The numbers of one line of a pose file, or one line naming ``path:lineno`` for a value that is
+    not a number or not finite (``rows``: what a row holds, ``"KITTI pose rows hold 12"``)."""
+    try:
+        row = [float(x) for x in parts]
+    except ValueError:
+        raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
+    if not np.isfinite(row).all():
+        raise InvalidDatasetError(f"{path}:{lineno} has non-finite values ({non_finite(parts)}); {rows} finite numbers")
+    return row
 
 
 def non_finite(parts: list[str]) -> str:

@@ -13,13 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import non_finite, read_text_lines
+from hapose.datasets.kitti import number_row, read_text_lines
 from hapose.errors import InvalidDatasetError
-from hapose.geometry import from_kitti_rows, is_rigid
-
-#: How far from unit length a TUM quaternion may be (printed with 4+ digits) before it is refused;
-#: within it, it is normalised.
-QUATERNION_ATOL = 1e-3
+from hapose.geometry import is_rigid
 
 _POSE_RULE = ("a pose file holds one pose per scan: KITTI rows of 12 numbers or TUM rows "
               "'timestamp tx ty tz qx qy qz qw'")
@@ -67,7 +63,7 @@ def _check_increasing(path: Path, times: np.ndarray) -> None:
 
 
 def read_pose_file(path: str | Path, num_scans: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """Read a KITTI or TUM pose file (told apart by the width of its rows).
+    """Read a KITTI or TUM pose file (told apart by the width of its first row).
 
     Args:
         path: the text file.
@@ -79,60 +75,93 @@ def read_pose_file(path: str | Path, num_scans: int | None = None) -> tuple[np.n
 
     Raises:
         DatasetNotFoundError: no such file.
-        InvalidDatasetError: rows of mixed or other widths, non-numbers, non-finite values, a
-            non-rigid matrix, a quaternion far from unit length, TUM timestamps that do not
-            increase, or a count other than ``num_scans``; the message names file and line.
+        InvalidDatasetError: the rules of :func:`~hapose.datasets.kitti.read_pose_rows` (KITTI) or
+            :func:`read_tum_rows` (TUM), a first row of another width, or a count other than
+            ``num_scans``; the message names file and line.
     """
-    from scipy.spatial.transform import Rotation
+    from hapose.datasets.kitti import read_pose_rows
 
     path = Path(path)
     rows = _rows(path, _POSE_RULE)
     if not rows:
         raise InvalidDatasetError(f"{path} holds no pose; {_POSE_RULE}")
     width = len(rows[0][1])
-    if width not in (8, 12):
+    if width == 12:
+        return read_pose_rows(path, num_scans), None
+    if width != 8:
         raise InvalidDatasetError(f"{path}:{rows[0][0]} has {width} numbers; {_POSE_RULE}")
-    kind = "KITTI" if width == 12 else "TUM"
-    values = []
-    for lineno, parts in rows:
-        if len(parts) != width:
-            raise InvalidDatasetError(
-                f"{path}:{lineno} has {len(parts)} numbers, the first row {width}; {kind} pose files have {width} "
-                "entries per row"
-            )
-        try:
-            row = [float(x) for x in parts]
-        except ValueError:
-            raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
-        if not np.isfinite(row).all():
-            raise InvalidDatasetError(f"{path}:{lineno} has non-finite values ({non_finite(parts)}); {kind} pose rows "
-                                      f"hold {width} finite numbers")
-        values.append(row)
-    values = np.asarray(values, dtype=np.float64)
-    if num_scans is not None and len(values) != num_scans:
-        raise InvalidDatasetError(f"{path} has {len(values)} poses but the drive holds {num_scans} scans; "
+    times, T = read_tum_rows(path)
+    if num_scans is not None and len(T) != num_scans:
+        raise InvalidDatasetError(f"{path} has {len(T)} poses but the drive holds {num_scans} scans; "
                                   "a pose file needs one line per scan")
-    if kind == "KITTI":
-        T = from_kitti_rows(values)
-        bad = np.flatnonzero(~is_rigid(T, atol=1e-3))
-        if bad.size:
-            raise InvalidDatasetError(f"{path}:{rows[int(bad[0])][0]} is not a rigid transform (rotation not "
-                                      "orthonormal)")
-        return T, None
-    q = values[:, 4:8]
-    norm = np.linalg.norm(q, axis=1)
-    bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_ATOL)
-    if bad.size:
-        raise InvalidDatasetError(
-            f"{path}:{rows[int(bad[0])][0]} has a quaternion of length {norm[bad[0]]:.4f}; TUM rows hold a unit "
-            "quaternion qx qy qz qw"
-        )
-    T = np.tile(np.eye(4), (len(values), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat(q / norm[:, None]).as_matrix()  # scalar last, as TUM writes it
-    T[:, :3, 3] = values[:, 1:4]
-    times = values[:, 0].copy()
-    _check_increasing(path, times)
     return T, times
+
+
+#: How far ``|q|`` may be from 1 (a quaternion is normalised within it): kiss-icp writes 4
+#: decimals, which leaves ``|q|`` up to about 2e-4 off.
+QUATERNION_NORM_ATOL = 1e-3
+
+TUM_ROW = "TUM trajectory files must have 8 entries per row (timestamp tx ty tz qx qy qz qw)"
+TUM_EXPECTED = "a TUM trajectory file (timestamp tx ty tz qx qy qz qw per line)"
+
+
+def read_tum_rows(path: str | Path, *, quaternion_atol: float = QUATERNION_NORM_ATOL,
+                  width_hint=None) -> tuple[np.ndarray, np.ndarray]:
+    """Read TUM rows ``timestamp tx ty tz qx qy qz qw`` (Hamilton quaternion, scalar last, as evo
+    and kiss-icp write them; scipy's ``Rotation`` converts). ``#`` lines are comments.
+
+    Args:
+        path: the text file.
+        quaternion_atol: how far a quaternion's norm may be from 1; within it, it is normalised.
+        width_hint: ``width_hint(n)`` -> text added to the message when the first row has ``n``
+            numbers instead of 8 (a file of the other format).
+
+    Returns:
+        ``(timestamps, poses)``: ``(F,)`` float64 seconds and ``(F, 4, 4)`` float64 ``T_world_i``.
+
+    Raises:
+        DatasetNotFoundError: no such file.
+        InvalidDatasetError: a directory, a line without 8 numbers (a blank line before the last
+            pose), a non-number, a non-finite value, a quaternion of norm off 1 by more than
+            ``quaternion_atol``, a timestamp not after the previous one, or no pose at all; the
+            message names the file and line. Blank lines at the end are allowed.
+    """
+    from scipy.spatial.transform import Rotation
+
+    path = Path(path)
+    values: list[list[float]] = []
+    previous = ""
+    for lineno, line in read_text_lines(path, TUM_EXPECTED):
+        if line.lstrip().startswith("#"):
+            continue
+        parts = line.split()
+        if not parts:
+            raise InvalidDatasetError(f"{path}:{lineno} is empty; {TUM_ROW}")
+        if len(parts) != 8:
+            hint = width_hint(len(parts)) if width_hint is not None and not values else ""
+            raise InvalidDatasetError(f"{path}:{lineno} has {len(parts)} numbers; {TUM_ROW}{hint}")
+        row = number_row(path, lineno, parts, "TUM rows hold 8")
+        norm = float(np.linalg.norm(row[4:]))
+        if abs(norm - 1.0) > quaternion_atol:
+            raise InvalidDatasetError(
+                f"{path}:{lineno} has a quaternion of norm {norm:.6g}; TUM rotations are unit quaternions "
+                f"qx qy qz qw (norm 1 within {quaternion_atol:g})"
+            )
+        if values and not row[0] > values[-1][0]:
+            raise InvalidDatasetError(
+                f"{path}:{lineno} does not increase (timestamp {parts[0]} after {previous}); TUM timestamps must "
+                "increase strictly"
+            )
+        previous = parts[0]
+        values.append(row)
+    if not values:
+        raise InvalidDatasetError(f"{path} holds no pose; TUM trajectory files have one line per pose")
+    mat = np.asarray(values, dtype=np.float64)
+    q = mat[:, 4:] / np.linalg.norm(mat[:, 4:], axis=1, keepdims=True)
+    poses = np.tile(np.eye(4), (len(mat), 1, 1))
+    poses[:, :3, :3] = Rotation.from_quat(q).as_matrix()
+    poses[:, :3, 3] = mat[:, 1:4]
+    return mat[:, 0].copy(), poses
 
 
 def read_extrinsic(path: str | Path) -> np.ndarray:

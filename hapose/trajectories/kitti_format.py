@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import non_finite, read_text_lines
+from hapose.datasets.kitti import number_row, read_text_lines
 from hapose.errors import InvalidDatasetError
 from hapose.geometry import from_kitti_rows, is_rigid, to_kitti_rows
 
@@ -44,15 +44,7 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
             raise InvalidDatasetError(
                 f"{path}:{lineno} has {len(parts)} numbers; KITTI pose files must have 12 entries per row{hint}"
             )
-        try:
-            row = [float(x) for x in parts]
-        except ValueError:
-            raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
-        if not np.isfinite(row).all():
-            raise InvalidDatasetError(
-                f"{path}:{lineno} has non-finite values ({non_finite(parts)}); KITTI pose rows hold 12 finite numbers"
-            )
-        rows.append(row)
+        rows.append(number_row(path, lineno, parts, "KITTI pose rows hold 12"))
     if not rows:
         raise InvalidDatasetError(f"{path} holds no pose; KITTI pose files have one line per scan")
     T = from_kitti_rows(np.asarray(rows))

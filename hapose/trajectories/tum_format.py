@@ -12,94 +12,36 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import non_finite, read_text_lines
-from hapose.errors import InvalidDatasetError
+from hapose.datasets.kitti import read_text_lines
+from hapose.datasets.side_files import QUATERNION_NORM_ATOL, TUM_EXPECTED, read_tum_rows
 from hapose.trajectories.kitti_format import renamed_for_hint, write_text_atomic
-
-#: How far ``|q|`` may be from 1 (a quaternion is normalised within it): kiss-icp writes 4
-#: decimals, which leaves ``|q|`` up to about 2e-4 off.
-QUATERNION_NORM_ATOL = 1e-3
-
-_ROW = "TUM trajectory files must have 8 entries per row (timestamp tx ty tz qx qy qz qw)"
-_EXPECTED = "a TUM trajectory file (timestamp tx ty tz qx qy qz qw per line)"
-
-
-def _is_comment(line: str) -> bool:
-    return line.lstrip().startswith("#")
 
 
 def read_tum_poses(
     path: str | Path, *, quaternion_atol: float = QUATERNION_NORM_ATOL
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Read a TUM trajectory file.
-
-    Args:
-        path: the text file.
-        quaternion_atol: how far a quaternion's norm may be from 1; within it, it is normalised.
+    """Read a TUM trajectory file (:func:`hapose.datasets.side_files.read_tum_rows`, which drive
+    GT files share); a first row of 12 numbers is named as a KITTI file to rename.
 
     Returns:
         ``(timestamps, poses)``: ``(F,)`` float64 seconds and ``(F, 4, 4)`` float64
         ``T_world_i`` (the frame the file was written in; hapose writes camera 0).
 
     Raises:
-        DatasetNotFoundError: no such file.
-        InvalidDatasetError: a directory, a line without 8 numbers (a blank line before the last
-            pose), a non-number, a non-finite value, a quaternion of norm off 1 by more than
-            ``quaternion_atol``, a timestamp not after the previous one, or no pose at all; the
-            message names the file and line. Comment lines (``#``) and blank lines at the end are
-            allowed.
+        DatasetNotFoundError, InvalidDatasetError: see :func:`~hapose.datasets.side_files.read_tum_rows`.
     """
-    from scipy.spatial.transform import Rotation
-
     path = Path(path)
-    rows: list[list[float]] = []
-    previous = ""
-    for lineno, line in read_text_lines(path, _EXPECTED):
-        if _is_comment(line):
-            continue
-        parts = line.split()
-        if not parts:
-            raise InvalidDatasetError(f"{path}:{lineno} is empty; {_ROW}")
-        if len(parts) != 8:
-            hint = ""
-            if not rows and len(parts) == 12:
-                hint = f" (this looks like a KITTI pose file: name it {renamed_for_hint(path, '.txt')})"
-            raise InvalidDatasetError(f"{path}:{lineno} has {len(parts)} numbers; {_ROW}{hint}")
-        try:
-            row = [float(x) for x in parts]
-        except ValueError:
-            raise InvalidDatasetError(f"{path}:{lineno} has a value that is not a number") from None
-        if not np.isfinite(row).all():
-            raise InvalidDatasetError(
-                f"{path}:{lineno} has non-finite values ({non_finite(parts)}); TUM rows hold 8 finite numbers"
-            )
-        norm = float(np.linalg.norm(row[4:]))
-        if abs(norm - 1.0) > quaternion_atol:
-            raise InvalidDatasetError(
-                f"{path}:{lineno} has a quaternion of norm {norm:.6g}; TUM rotations are unit quaternions "
-                f"qx qy qz qw (norm 1 within {quaternion_atol:g})"
-            )
-        if rows and not row[0] > rows[-1][0]:
-            raise InvalidDatasetError(
-                f"{path}:{lineno} does not increase (timestamp {parts[0]} after {previous}); TUM timestamps must "
-                "increase strictly"
-            )
-        previous = parts[0]
-        rows.append(row)
-    if not rows:
-        raise InvalidDatasetError(f"{path} holds no pose; TUM trajectory files have one line per pose")
-    mat = np.asarray(rows, dtype=np.float64)
-    q = mat[:, 4:] / np.linalg.norm(mat[:, 4:], axis=1, keepdims=True)
-    poses = np.tile(np.eye(4), (len(mat), 1, 1))
-    poses[:, :3, :3] = Rotation.from_quat(q).as_matrix()
-    poses[:, :3, 3] = mat[:, 1:4]
-    return mat[:, 0].copy(), poses
+
+    def hint(n: int) -> str:
+        return f" (this looks like a KITTI pose file: name it {renamed_for_hint(path, '.txt')})" if n == 12 else ""
+
+    return read_tum_rows(path, quaternion_atol=quaternion_atol, width_hint=hint)
 
 
 def tum_line_number(path: str | Path, index: int) -> int:
     """The line number (from 1) of pose ``index`` (from 0) of a TUM file, comments counted, for
     messages about a pose found after reading."""
-    lines = [lineno for lineno, line in read_text_lines(Path(path), _EXPECTED) if not _is_comment(line)]
+    lines = [lineno for lineno, line in read_text_lines(Path(path), TUM_EXPECTED) if not line.lstrip().startswith("#")]
     return lines[index]
 
 

@@ -170,5 +170,5 @@ def test_bad_folders_are_one_line(sim_root, tmp_path):
     lines = (folder / "poses.txt").read_text().splitlines()
     lines[3] = lines[3].rsplit(" ", 1)[0] + " 3.0"  # qw = 3: not a unit quaternion
     (folder / "poses.txt").write_text("\n".join(lines) + "\n")
-    with pytest.raises(InvalidDatasetError, match=r"poses.txt:4 has a quaternion of length \d\.\d{4}; TUM rows hold"):
+    with pytest.raises(InvalidDatasetError, match=r"poses.txt:4 has a quaternion of norm [\d.]+; TUM rotations"):
         open_drive(folder)
