@@ -1,22 +1,26 @@
-"""What checking every scan against its stored checksum on read costs, side by side with reading
-unchecked.
+"""What checking every scan on read costs: the sha256 checksum and the xxh3_64 digest (store
+schema 2) side by side, and reading unchecked.
 
 Stores of the real KITTI sample are built (one per ``--configs`` preset, in a subprocess), and two
 of a simulated drive of ``--sim-frames`` scans (the sample's sequences of 10 scans are too short to
 time prediction per window: starting its DataLoader workers dominates), unless ``--store`` names
-them. Then, each figure a median over ``--repeats`` runs that alternate checked
-and unchecked (``StoredSequence.scan(check=False)``):
+them. They are schema-2 stores, holding both: the same store is read checking its digests (what
+``StoredSequence.scan`` does), checking its sha256 checksums instead (what it does in a schema-1
+store), and unchecked (``scan(check=False)``). Each figure is a median over ``--repeats`` runs
+that take the three in turn, each run starting with another:
 
 1. reading + sampling every scan of a store (the ``--model`` preset's sampler), per scan, from a
    freshly opened store each run (so each sequence's one-time content-fingerprint check counts,
-   which weighs on the sample's 10-scan sequences); and the check alone: comparing a row already
-   read with its checksum, per scan, and the content-fingerprint check, per sequence;
+   which weighs on the sample's 10-scan sequences); and each check alone: comparing a row already
+   read with its checksum or its digest, per scan, and the content-fingerprint check, per sequence;
 2. training (``--model`` preset, ``--steps`` steps, 1 DataLoader worker, no validation): seconds
-   per window, the median of the logged rates after 2 warm-up steps; the check's share: W x the
+   per window, the median of the logged rates after 2 warm-up steps; a check's share: W x the
    check alone per scan / unchecked seconds per window, as each window reads W scans;
 3. ``run_predict`` of every sequence (a 1-step checkpoint of the ``--model`` preset: prediction
-   costs the same whatever the weights): (read + inference) seconds per window; the check's
-   share: scans x the check alone per scan / windows / unchecked seconds per window.
+   costs the same whatever the weights): (read + inference) seconds per window; a check's share:
+   scans x the check alone per scan / windows / unchecked seconds per window.
+
+The load average (the machine may be shared) is recorded before and after each store.
 
 Usage: ``python benchmarks/read_check.py [--configs fast paper] [--model cpu] [--repeats 5]``
 """
@@ -64,20 +68,31 @@ def build_store(kitti: str, config: str, sequences: str, work: Path, name: str |
     return str(store)
 
 
-class unchecked:
-    """Within the block, ``StoredSequence.scan`` skips the checksum (DataLoader workers fork
+#: How a run reads the scans: checking the digest (schema 2's read), the sha256 checksum (schema
+#: 1's read), or nothing.
+MODES = ("digest", "sha256", "plain")
+
+
+class reading:
+    """Within the block, ``StoredSequence.scan`` checks as ``mode`` says (DataLoader workers fork
     from this process and inherit it)."""
+
+    def __init__(self, mode: str):
+        self.mode = mode
 
     def __enter__(self):
         from hapose.store.reader import StoredSequence
 
-        self.original = StoredSequence.scan
-        StoredSequence.scan = lambda seq, index, *, check=True: self.original(seq, index, check=False)
+        self.scan, self.checks = StoredSequence.scan, StoredSequence.read_checks
+        if self.mode == "plain":
+            StoredSequence.scan = lambda seq, index, *, check=True, scan=self.scan: scan(seq, index, check=False)
+        elif self.mode == "sha256":
+            StoredSequence.read_checks = property(lambda seq: ("checksums",))
 
     def __exit__(self, *exc):
         from hapose.store.reader import StoredSequence
 
-        StoredSequence.scan = self.original
+        StoredSequence.scan, StoredSequence.read_checks = self.scan, self.checks
 
 
 def read_all(store: str, sampler) -> tuple[float, int]:
@@ -97,15 +112,19 @@ def read_all(store: str, sampler) -> tuple[float, int]:
     return time.perf_counter() - t, n
 
 
-def check_costs(store: str, repeats: int) -> tuple[float, float]:
-    """The check alone: seconds per scan of comparing a row read with its checksum (steady state),
-    and seconds per sequence of the one-time content-fingerprint check (per process that opens it)."""
+def check_costs(store: str, repeats: int) -> tuple[dict[str, float], float]:
+    """Each check alone: seconds per scan of comparing a row read with its sha256 checksum and
+    with its digest (steady state, the two in turn), and seconds per sequence of the one-time
+    content-fingerprint check (per process that opens it)."""
     from hapose.store import PoseStore
 
-    per_scan, per_seq = [], []
-    for _ in range(repeats):
+    per_scan: dict[str, list[float]] = {"sha256": [], "digest": []}
+    per_seq = []
+    arrays = {"sha256": ("checksums",), "digest": ("digests",)}
+    for r in range(repeats):
         ps = PoseStore(store)
-        total = n = 0.0
+        total = dict.fromkeys(per_scan, 0.0)
+        n = 0
         for name in ps.complete_sequences:
             seq = ps.sequence(name)
             _ = seq._counts
@@ -113,13 +132,34 @@ def check_costs(store: str, repeats: int) -> tuple[float, float]:
             _ = seq._content
             per_seq.append(time.perf_counter() - t)
             rows = [seq.read_row(i) for i in range(seq.num_scans)]
-            t = time.perf_counter()
-            for i, row in enumerate(rows):
-                seq.check_scan(i, row)
-            total += time.perf_counter() - t
+            for kind in (("sha256", "digest") if r % 2 == 0 else ("digest", "sha256")):
+                t = time.perf_counter()
+                for i, row in enumerate(rows):
+                    seq.check_scan(i, row, checks=arrays[kind])
+                total[kind] += time.perf_counter() - t
             n += len(rows)
-        per_scan.append(total / n)
-    return statistics.median(per_scan), statistics.median(per_seq)
+        for kind in per_scan:
+            per_scan[kind].append(total[kind] / n)
+    return {k: statistics.median(v) for k, v in per_scan.items()}, statistics.median(per_seq)
+
+
+def hash_rates(max_points: int, repeats: int = 50) -> dict[str, float]:
+    """GB/s of sha256 and xxh3_64 over one padded row of ``max_points`` x 7 float32 (in cache)."""
+    import hashlib
+
+    import numpy as np
+    import xxhash
+
+    row = np.random.default_rng(0).normal(size=(max_points, 7)).astype("<f4")
+    rates = {}
+    for name, fn in (("sha256", hashlib.sha256), ("xxh3_64", xxhash.xxh3_64)):
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            fn(row).digest()
+            times.append(time.perf_counter() - t)
+        rates[name] = row.nbytes / statistics.median(times) / 1e9
+    return rates
 
 
 def train_seconds_per_window(store: str, model: str, steps: int) -> float:
@@ -137,22 +177,27 @@ def train_seconds_per_window(store: str, model: str, steps: int) -> float:
 def predict_seconds_per_window(store: str, checkpoint: Path, out: Path) -> float:
     from hapose.pipelines.predict import PredictConfig, run_predict
 
-    report = run_predict(store, checkpoint, out, config=PredictConfig(device="cpu"), progress=False)
+    # the checkpoint is of the first store's preprocessing: what prediction costs does not depend on it
+    report = run_predict(store, checkpoint, out, config=PredictConfig(device="cpu"), progress=False,
+                         allow_config_mismatch=True)
     windows = sum(s["windows"] for s in report.sequences.values())
     return sum(s["read_seconds"] + s["inference_seconds"] for s in report.sequences.values()) / windows
 
 
-def side_by_side(measure, repeats: int) -> tuple[float, float]:
-    """Medians of ``measure()`` checked and unchecked, alternating which goes first."""
-    checked, plain = [], []
+def side_by_side(measure, repeats: int) -> dict[str, float]:
+    """Medians of ``measure()`` in each of :data:`MODES`, taken in turn, each run starting with
+    the next mode."""
+    got: dict[str, list[float]] = {m: [] for m in MODES}
     for r in range(repeats):
-        for mode in ((True, False) if r % 2 == 0 else (False, True)):
-            if mode:
-                checked.append(measure())
-            else:
-                with unchecked():
-                    plain.append(measure())
-    return statistics.median(checked), statistics.median(plain)
+        for mode in MODES[r % len(MODES):] + MODES[: r % len(MODES)]:
+            with reading(mode):
+                got[mode].append(measure())
+    return {m: statistics.median(v) for m, v in got.items()}
+
+
+def load_average() -> float:
+    """The 1-minute load average (the machine is shared)."""
+    return round(os.getloadavg()[0], 2)
 
 
 def main() -> None:
@@ -193,48 +238,57 @@ def main() -> None:
     checkpoint = ckpt_run / "checkpoints" / "last.pt"
 
     results = []
+    runs = max(3, args.repeats // 2)
     for k, store in enumerate(stores):
         ps = PoseStore(store)
+        if ps.schema_version < 2:
+            raise SystemExit(f"{store} has store schema {ps.schema_version}: no digests to compare; build it anew")
         P = ps.config.padding.max_points
+        load_before = load_average()
         n = read_all(store, sampler)[1]  # warms the page cache
-        checked, plain = side_by_side(lambda s=store: read_all(s, sampler)[0], args.repeats)
-        per_scan_c, per_scan_u = checked / n, plain / n
+        read = side_by_side(lambda s=store: read_all(s, sampler)[0], args.repeats)
         check_scan, check_seq = check_costs(store, args.repeats)
-        t_c, t_u = side_by_side(lambda s=store: train_seconds_per_window(s, args.model, args.steps),
-                                max(3, args.repeats // 2))
+        train = side_by_side(lambda s=store: train_seconds_per_window(s, args.model, args.steps), runs)
         outs = (work / f"pred-{k}-{j}" for j in range(10**6))
-        p_c, p_u = side_by_side(
-            lambda s=store, outs=outs: predict_seconds_per_window(s, checkpoint, next(outs)),
-            max(3, args.repeats // 2))
+        predict = side_by_side(lambda s=store, outs=outs: predict_seconds_per_window(s, checkpoint, next(outs)), runs)
         run_json = json.loads((work / f"pred-{k}-0" / "run.json").read_text())
         windows = sum(s["windows"] for s in run_json["sequences"].values())
         results.append({
             "store": store, "max_points": P, "scans": n, "model": args.model, "window": W,
-            "read_ms_per_scan": {"checked": 1e3 * per_scan_c, "unchecked": 1e3 * per_scan_u},
-            "check_ms_per_scan": 1e3 * check_scan, "fingerprint_ms_per_sequence": 1e3 * check_seq,
-            "train_s_per_window": {"checked": t_c, "unchecked": t_u},
-            "train_check_share": W * check_scan / t_u,
-            "predict_s_per_window": {"checked": p_c, "unchecked": p_u},
+            "read_ms_per_scan": {m: 1e3 * t / n for m, t in read.items()},
+            "check_ms_per_scan": {m: 1e3 * t for m, t in check_scan.items()},
+            "fingerprint_ms_per_sequence": 1e3 * check_seq,
+            "hash_gb_per_s": hash_rates(P),
+            "train_s_per_window": train,
+            "train_check_share": {m: W * t / train["plain"] for m, t in check_scan.items()},
+            "predict_s_per_window": predict,
             "predict_windows": windows,
-            "predict_check_share": n * check_scan / windows / p_u,
+            "predict_check_share": {m: n * t / windows / predict["plain"] for m, t in check_scan.items()},
+            "load_average": {"before": load_before, "after": load_average()},
         })
+        if args.json:  # after each store: a long run that stops keeps what it measured
+            args.json.write_text(json.dumps(results, indent=2))
 
-    print(f"checksum on read, medians of {args.repeats} runs (train and predict: {max(3, args.repeats // 2)}), "
-          f"model preset {args.model} (W = {W})")
-    print(f"  {'store':<11}{'P_max':>6} {'read+sample ms/scan':>24} {'check alone':>19} {'train s/window':>24} "
-          f"{'predict s/window':>26}")
-    print(f"  {'':<11}{'':>6} {'checked':>9}{'plain':>8}{'+%':>7} {'ms/scan':>9}{'ms/seq':>9}  "
-          f"{'checked':>8}{'plain':>8}{'share':>8}  {'checked':>8}{'plain':>8}{'share':>8}")
+    print(f"check on read, sha256 against the xxh3_64 digest: medians of {args.repeats} runs (train and predict: "
+          f"{runs}), model preset {args.model} (W = {W})")
+    print(f"  {'store':<11}{'P_max':>6} {'read+sample ms/scan':>24} {'check alone ms/scan':>20} {'train s/window':>24} "
+          f"{'train share':>14} {'predict s/window':>26} {'predict share':>14} {'load':>10}")
+    print(f"  {'':<11}{'':>6} {'digest':>8}{'sha256':>8}{'plain':>8} {'digest':>9}{'sha256':>9}{'ms/seq':>8} "
+          f"{'digest':>8}{'sha256':>8}{'plain':>8} {'digest':>7}{'sha256':>7} {'digest':>8}{'sha256':>8}{'plain':>8} "
+          f"{'digest':>7}{'sha256':>7} {'':>10}")
     for r in results:
-        rd, tr, pr = r["read_ms_per_scan"], r["train_s_per_window"], r["predict_s_per_window"]
-        print(f"  {Path(r['store']).stem:<11}{r['max_points']:>6} {rd['checked']:>9.2f}{rd['unchecked']:>8.2f}"
-              f"{100 * (rd['checked'] / rd['unchecked'] - 1):>6.1f}% {r['check_ms_per_scan']:>9.3f}"
-              f"{r['fingerprint_ms_per_sequence']:>9.2f}  {tr['checked']:>8.3f}{tr['unchecked']:>8.3f}"
-              f"{100 * r['train_check_share']:>7.2f}%  {pr['checked']:>8.4f}{pr['unchecked']:>8.4f}"
-              f"{100 * r['predict_check_share']:>7.2f}%")
-    print("  check alone: a row read compared with its checksum; ms/seq: the content-fingerprint check, once per")
-    print("  sequence and process. share: the check alone over the unchecked time per window (train: W scans a")
-    print("  window; predict: each scan once)")
+        rd, ck, tr, pr = r["read_ms_per_scan"], r["check_ms_per_scan"], r["train_s_per_window"], r[
+            "predict_s_per_window"]
+        ts, ps_ = r["train_check_share"], r["predict_check_share"]
+        la = r["load_average"]
+        print(f"  {Path(r['store']).stem:<11}{r['max_points']:>6} {rd['digest']:>8.2f}{rd['sha256']:>8.2f}"
+              f"{rd['plain']:>8.2f} {ck['digest']:>9.3f}{ck['sha256']:>9.3f}{r['fingerprint_ms_per_sequence']:>8.1f} "
+              f"{tr['digest']:>8.3f}{tr['sha256']:>8.3f}{tr['plain']:>8.3f} {100 * ts['digest']:>6.2f}%"
+              f"{100 * ts['sha256']:>6.1f}% {pr['digest']:>8.4f}{pr['sha256']:>8.4f}{pr['plain']:>8.4f} "
+              f"{100 * ps_['digest']:>6.2f}%{100 * ps_['sha256']:>6.1f}% {la['before']:>4.1f}-{la['after']:<4.1f}")
+    print("  check alone: a row read compared with its digest or its checksum; ms/seq: the content-fingerprint check,")
+    print("  once per sequence and process. share: the check alone over the unchecked time per window (train: W scans")
+    print("  a window; predict: each scan once). load: the 1-minute load average before and after the store's runs")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
 

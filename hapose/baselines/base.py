@@ -64,6 +64,47 @@ class SubsetScans:
         return self.source.load_scan(self.indices[index])
 
 
+#: The fewest usable points (finite, within the method's range) a raw scan must keep to be
+#: registered: hapose's floor under ``padding.min_points``, Open3D's 30-neighbour normals and an ICP
+#: that is more than a guess. A real LiDAR scan keeps tens of thousands; below it a scan is an
+#: all-NaN, all-zero or all-out-of-range file, which kiss-icp would pass over by extrapolating
+#: the motion and Open3D's ICP would register as the identity, silently either way.
+MIN_USABLE_POINTS = 32
+
+
+def unusable_reason(points: np.ndarray, usable_range: tuple[float, float], method: str) -> str | None:
+    """Why a raw scan cannot be registered by ``method``: fewer than :data:`MIN_USABLE_POINTS`
+    points that are finite and strictly within ``usable_range`` (m from the sensor; kiss-icp's own
+    rule); ``None`` when it can.
+
+    Args:
+        points: ``(N, 3+)`` x y z [reflectance] in the LiDAR frame.
+        usable_range: ``(min, max)`` distance from the sensor, both excluded.
+        method: the baseline's name, for the reason.
+
+    Returns:
+        ``"keeps 0 points kiss-icp can register, fewer than 32 (all 2000 are NaN or inf)"``, or ``None``.
+    """
+    xyz = np.asarray(points)[:, :3].astype(np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = np.linalg.norm(xyz, axis=1)  # NaN or inf for a point that is not finite: never within the range
+    lo, hi = usable_range
+    n = int(np.count_nonzero((r > lo) & (r < hi)))
+    if n >= MIN_USABLE_POINTS:
+        return None
+    total, finite = len(xyz), int(np.count_nonzero(np.isfinite(xyz).all(axis=1)))
+    span = f"{lo:g}-{hi:g} m"
+    if total == 0:
+        why = "the file holds no point"
+    elif finite == 0:
+        why = f"all {total} are NaN or inf"
+    elif n == 0:
+        why = f"none of its {finite} finite points lies in the range {span}"
+    else:
+        why = f"{n} of its {total} points are finite and within {span}"
+    return f"keeps {n} point{'' if n == 1 else 's'} {method} can register, fewer than {MIN_USABLE_POINTS} ({why})"
+
+
 @dataclass
 class BaselineResult:
     """What one baseline run on one drive produced.

@@ -43,6 +43,11 @@ class KissICPConfig(StrictModel):
     def resolved_voxel_size(self) -> float:
         return self.voxel_size if self.voxel_size is not None else self.max_range / 100.0
 
+    @property
+    def usable_range(self) -> tuple[float, float]:
+        """The distances (m, both excluded) of the points kiss-icp registers: its own range filter."""
+        return self.min_range, self.max_range
+
 
 def kitti_point_times(points: np.ndarray) -> np.ndarray:
     """Per-point acquisition time within a KITTI sweep, from the point's azimuth.

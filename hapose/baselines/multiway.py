@@ -57,6 +57,14 @@ class MultiwayConfig(StrictModel):
     def fine_distance(self) -> float:
         return self.fine_factor * self.voxel_size
 
+    @property
+    def usable_range(self) -> tuple[float, float]:
+        """The distances (m, both excluded) of the points that count as measured: not at the
+        sensor's origin (a zeroed point), not beyond the 10 km of a damaged file (as preprocessing)."""
+        from hapose.preprocess.steps import PLAUSIBLE_RANGE
+
+        return 0.0, PLAUSIBLE_RANGE
+
 
 @dataclass(frozen=True)
 class PreparedCloud:

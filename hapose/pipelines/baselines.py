@@ -5,8 +5,11 @@ Per sequence the baseline's LiDAR poses become ``OUT_DIR/XX.txt`` in KITTI forma
 TUM format; camera-0 frame through the sequence's ``T_cam0_velo``, identity first, written
 atomically); ``OUT_DIR/run.json``
 records the method, its resolved parameters, the sources and the timings, with
-``sequences.XX.seconds_per_window`` as ``hapose predict`` has it. Scans skipped as broken
-(``skip_bad_scans``) are left out of the registration and their poses interpolated in time.
+``sequences.XX.seconds_per_window`` as ``hapose predict`` has it. Every scan is read once before
+the registration: a broken file, or a scan with fewer than
+:data:`~hapose.baselines.base.MIN_USABLE_POINTS` points the method can register (all NaN, all
+zeros, all out of its range), is one error line naming the file, or with ``skip_bad_scans`` left
+out of the registration, its pose interpolated in time.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.errors import ConfigError, HaposeError
+from hapose.errors import ConfigError, CorruptScanError, HaposeError
 
 logger = logging.getLogger(__name__)
 
@@ -118,6 +121,9 @@ def run_baseline(
         ConfigError: an unknown method or format, or an invalid option (a ``scheduler`` where no
             dask scheduler answers).
         DatasetNotFoundError, InvalidDatasetError: a bad drive (see :func:`hapose.datasets.open_drive`).
+        CorruptScanError: without ``skip_bad_scans``, a scan that cannot be read or has fewer
+            than :data:`~hapose.baselines.base.MIN_USABLE_POINTS` usable points (one line naming
+            the file).
     """
     from hapose.baselines import (
         SubsetScans,
@@ -152,10 +158,11 @@ def run_baseline(
     else:
         config = baseline_config(method, voxel_size=voxel_size, window=window, kitti_correction=kitti_correction)
         n_workers = workers or default_workers()
+    bad = {seq.name: unusable_scans(seq, method, config, skip_bad_scans, progress) for seq in seqs}
     for seq in seqs:
-        if len(seq) - len(seq.bad_scans) < 2:
+        if len(seq) - len(bad[seq.name]) < 2:
             raise HaposeError(
-                f"sequence {seq.name} in {kitti_root} has {len(seq) - len(seq.bad_scans)} readable scans; "
+                f"sequence {seq.name} in {kitti_root} has {len(seq) - len(bad[seq.name])} readable scans; "
                 "a trajectory needs at least 2"
             )
 
@@ -171,13 +178,13 @@ def run_baseline(
         baseline = make_baseline(method, config, client=dclient)
         for seq in seqs:
             valid = np.ones(len(seq), dtype=bool)
-            valid[list(seq.bad_scans)] = False
+            valid[list(bad[seq.name])] = False
             source = seq if valid.all() else SubsetScans(seq, tuple(int(i) for i in np.flatnonzero(valid)))
             result = baseline.estimate(source, progress=progress, desc=f"{method} {seq.name}")
             run.write_sequence(seq.name, result.poses_velo, valid, seq.timestamps, seq.T_cam0_velo, {
                 "num_scans": len(seq),
                 "windows": result.windows,
-                "missing_frames": [int(seq.frame_ids[i]) for i in sorted(seq.bad_scans)],
+                "missing_frames": [int(seq.frame_ids[i]) for i in sorted(bad[seq.name])],
                 "seconds": result.seconds,
                 "seconds_per_window": result.seconds_per_window,
                 "worker_seconds_per_window": result.worker_seconds_per_window,
@@ -199,3 +206,51 @@ def run_baseline(
                          "worker_seconds_per_window: the same on one core (summed work items)"},
     )
     return report
+
+
+def unusable_scans(seq, method: str, config, skip_bad_scans: bool, progress: bool = False) -> dict[int, str]:
+    """The scans of a drive's sequence that baseline ``method`` cannot register, each read once:
+    the broken files found when the drive was opened, files that do not read, and scans with fewer
+    than :data:`~hapose.baselines.base.MIN_USABLE_POINTS` points within ``config.usable_range``.
+
+    Args:
+        seq: a sequence of :func:`hapose.datasets.open_drive`.
+        method: the baseline's name (for messages).
+        config: its config (its ``usable_range``).
+        skip_bad_scans: leave such scans out (a warning each) rather than fail on the first.
+        progress: show a progress bar.
+
+    Returns:
+        0-based index -> why (one line naming the file).
+
+    Raises:
+        CorruptScanError: without ``skip_bad_scans``, the first such scan: one line naming the
+            file, why, and what to do.
+    """
+    from tqdm.auto import tqdm
+
+    from hapose.baselines.base import unusable_reason
+    from hapose.datasets.kitti import KittiSequence
+    from hapose.pipelines.preprocess import UNUSABLE_ADVICE, UNUSABLE_ADVICE_OTHER
+
+    bad = dict(seq.bad_scans)
+    for i in tqdm(range(len(seq)), desc=f"check {seq.name}", unit="scan", disable=not progress, leave=False):
+        if i in bad:
+            continue
+        try:
+            points = seq.load_scan(i)
+        except CorruptScanError as exc:
+            if not skip_bad_scans:
+                raise
+            reason = str(exc).split("; ")[0]  # without its advice, as a broken file found on opening
+        else:
+            problem = unusable_reason(points, config.usable_range, method)
+            if problem is None:
+                continue
+            reason = f"{seq.scan_origin(i)} {problem}"
+            if not skip_bad_scans:
+                advice = UNUSABLE_ADVICE if isinstance(seq, KittiSequence) else UNUSABLE_ADVICE_OTHER
+                raise CorruptScanError(f"{reason}; {advice}")
+        logger.warning("skipping bad scan: %s", reason)
+        bad[i] = reason
+    return bad

@@ -25,10 +25,21 @@ from hapose.store.schema import (
     FORMAT_NAME,
     META_ARRAYS,
     PER_SCAN_ARRAYS,
+    READ_SCHEMAS,
     SCHEMA_VERSION,
+    checksums_fingerprint,
     content_fingerprint,
+    per_scan_arrays,
+    read_hashes,
     scan_checksum,
+    scan_digest,
 )
+
+#: The per-scan checks, by the array that holds them: what they compute and what they are called.
+SCAN_CHECKS = {
+    "checksums": (scan_checksum, "sha256 checksum"),
+    "digests": (scan_digest, "xxh3_64 digest"),
+}
 
 logger = logging.getLogger(__name__)
 
@@ -61,7 +72,7 @@ def rebuild_advice(location: str, name: str, attrs: dict) -> str:
 @dataclass
 class StoredSequence:
     """One sequence of a store; per-scan data are read lazily from zarr, each scan checked
-    against its stored checksum (:meth:`scan`).
+    against its stored digest, or its checksum in a schema-1 store (:meth:`scan`).
 
     Attributes:
         name: sequence name.
@@ -69,6 +80,7 @@ class StoredSequence:
         group: the zarr group.
         location: the store's location (for messages).
         store_attrs: the store's root attributes (for messages).
+        schema_version: the store's schema: 2 has per-scan ``digests``, 1 only ``checksums``.
     """
 
     name: str
@@ -76,6 +88,23 @@ class StoredSequence:
     group: object
     location: str = ""
     store_attrs: dict = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    @property
+    def scan_checks(self) -> tuple[str, ...]:
+        """The per-scan arrays the sequence holds (:data:`SCAN_CHECKS`), all checked by
+        :meth:`PoseStore.verify`."""
+        return ("checksums", "digests") if self.schema_version >= 2 else ("checksums",)
+
+    @property
+    def read_checks(self) -> tuple[str, ...]:
+        """What :meth:`scan` checks: the fast digest where the store has one, else the sha256."""
+        return (read_hashes(self.schema_version),)
+
+    @property
+    def _fingerprinted(self) -> tuple[str, ...]:
+        """The arrays its content fingerprint covers: what a read needs."""
+        return (read_hashes(self.schema_version), *META_ARRAYS)
 
     @property
     def num_scans(self) -> int:
@@ -100,12 +129,15 @@ class StoredSequence:
 
     def array(self, name: str) -> np.ndarray:
         """A whole small array (``num_points``, ``poses``, ``timestamps``, ...) as numpy; the
-        checksums and the metadata arrays are first checked against the sequence's content
-        fingerprint."""
+        digests (schema 2; the checksums in schema 1) and the metadata arrays are first checked
+        against the sequence's content fingerprint, a schema-2 sequence's checksums against their
+        own."""
         if name not in self.group:
             raise StoreError(f"sequence {self.name} has no array {name!r}")
-        if self.complete and (name == "checksums" or name in META_ARRAYS):
+        if self.complete and name in self._fingerprinted:
             return self._content[name].copy()
+        if self.complete and name == "checksums":
+            return self._checksums.copy()
         return self._read_array(name)
 
     def _read_array(self, name: str) -> np.ndarray:
@@ -142,24 +174,45 @@ class StoredSequence:
 
     @functools.cached_property
     def _content(self) -> dict[str, np.ndarray]:
-        """The checksums and metadata arrays, checked against the recorded content fingerprint."""
-        got = {k: self._read_array(k) for k in ("checksums", *META_ARRAYS) if k in self.group}
+        """The digests (checksums in schema 1) and metadata arrays, checked against the recorded
+        content fingerprint."""
+        got = {k: self._read_array(k) for k in self._fingerprinted if k in self.group}
+        hashes = read_hashes(self.schema_version)
         recorded = self.entry.get("content_fingerprint")
-        if recorded is not None and content_fingerprint(got["checksums"], got) != recorded:
-            missing = [
-                f"{self.name}/{k}/{key}"
-                for k in ("checksums", *META_ARRAYS)
-                if k in self.group
-                for key in self._chunk_keys(k)
-                if not self._exists(f"{self.name}/{k}/{key}")
-            ]
-            changed = ", ".join(k for k in ("checksums", *META_ARRAYS) if k in got)
-            cause = f"chunk file {missing[0]} does not exist" if missing else f"one of {changed} changed"
+        if recorded is not None and content_fingerprint(
+                got[hashes], got, schema_version=self.schema_version) != recorded:
+            changed = ", ".join(k for k in self._fingerprinted if k in got)
             raise IntegrityError(
-                f"{self.location}: the content fingerprint does not match sequence {self.name}'s checksums and "
-                f"metadata arrays ({cause}); {self.advice(False)}"
+                f"{self.location}: the content fingerprint does not match sequence {self.name}'s {hashes} and "
+                f"metadata arrays ({self._missing_chunk(got) or f'one of {changed} changed'}); {self.advice(False)}"
             )
         return got
+
+    @functools.cached_property
+    def _checksums(self) -> np.ndarray:
+        """A schema-2 sequence's checksums, checked against their recorded fingerprint (the content
+        fingerprint covers the digests, which reads check; only :meth:`PoseStore.verify` needs these)."""
+        got = self._read_array("checksums")
+        recorded = self.entry.get("checksums_fingerprint")
+        if recorded is not None and checksums_fingerprint(got) != recorded:
+            raise IntegrityError(
+                f"{self.location}: the checksums fingerprint does not match sequence {self.name}'s checksums "
+                f"({self._missing_chunk(['checksums']) or 'they changed'}); {self.advice(False)}"
+            )
+        return got
+
+    def _missing_chunk(self, arrays) -> str | None:
+        """``chunk file KEY does not exist`` for the first missing chunk file of ``arrays``, which
+        zarr reads as fill values, or ``None``."""
+        for k in arrays:
+            for key in self._chunk_keys(k) if k in self.group else ():
+                if not self._exists(f"{self.name}/{k}/{key}"):
+                    return f"chunk file {self.name}/{k}/{key} does not exist"
+        return None
+
+    def _stored(self, name: str) -> np.ndarray:
+        """The per-scan hashes ``name`` (:data:`SCAN_CHECKS`), checked against their fingerprint."""
+        return self._content[name] if name in self._fingerprinted else self._checksums
 
     def _chunk_keys(self, name: str) -> list[str]:
         arr = self.group[name]
@@ -199,14 +252,16 @@ class StoredSequence:
         S = int(self.group.attrs["scans_per_shard"])
         return f"{self.name}/{array}/{arr.metadata.encode_chunk_key((index // S,) + (0,) * (arr.ndim - 1))}"
 
-    def _damaged(self, index: int, what: str, detail: str = "", check: bool = True) -> DamagedScanError:
+    def _damaged(self, index: int, what: str, detail: str = "", check: bool = True,
+                 cause: str | None = None, checks: tuple[str, ...] = ()) -> DamagedScanError:
         """The error of a scan that does not read back: names the store, the sequence, the frame,
-        the chunk file, and what to do."""
+        the chunk file, and what to do (``checks``: the per-scan arrays it was compared with)."""
         shard = self._chunk_key("points", index)
-        cause = f"chunk {shard} is damaged{detail}"
-        if what == "does not match its checksum":
+        cause = cause or f"chunk {shard} is damaged{detail}"
+        if what.startswith("does not match"):
             # Zarr reads a missing chunk file as zeros: tell a deleted file from changed bytes.
-            for key in (shard, self._chunk_key("num_points", index), self._chunk_key("checksums", index)):
+            hashes = [self._chunk_key(k, index) for k in checks]
+            for key in (shard, self._chunk_key("num_points", index), *hashes):
                 if not self._exists(key):
                     what, cause = "is missing", f"chunk file {key} does not exist"
                     break
@@ -217,14 +272,38 @@ class StoredSequence:
             sequence=self.name, index=index, frame=frame, chunk=shard,
         )
 
-    def check_scan(self, index: int, row: np.ndarray, *, advise_check: bool = True) -> None:
-        """Compare one padded row ``(P_max, C)`` with scan ``index``'s stored checksum.
+    def check_scan(self, index: int, row: np.ndarray, *, advise_check: bool = True,
+                   checks: tuple[str, ...] | None = None) -> None:
+        """Compare one padded row ``(P_max, C)`` with scan ``index``'s stored digest or checksum.
+
+        Args:
+            index: the scan's index.
+            row: its padded rows as read.
+            advise_check: whether the error's advice starts with running ``--verify``.
+            checks: the arrays of :data:`SCAN_CHECKS` to compare with: :attr:`read_checks`
+                unless given (:meth:`PoseStore.verify` gives :attr:`scan_checks`).
 
         Raises:
-            DamagedScanError: they differ (changed bytes, or a missing chunk file read as zeros).
+            DamagedScanError: they differ (changed bytes, or a missing chunk file read as zeros);
+                where one check of two fails and the other passes, the line names which.
         """
-        if not np.array_equal(scan_checksum(row, int(self._counts[index])), self._content["checksums"][index]):
-            raise self._damaged(index, "does not match its checksum", check=advise_check)
+        count = int(self._counts[index])
+        checks = self.read_checks if checks is None else checks
+        failed = [k for k in checks
+                  if SCAN_CHECKS[k][0](row, count).tobytes() != self._stored(k)[index].tobytes()]
+        if not failed:
+            return
+        if len(failed) == len(checks):
+            raise self._damaged(index, "does not match its checksum", check=advise_check, checks=checks)
+        # Both stored values passed their fingerprints, so the scan's bytes hash to one and not the
+        # other: the row, or the one value, differs from what was hashed when it was written.
+        (bad,) = failed
+        (good,) = (k for k in checks if k != bad)
+        raise self._damaged(
+            index, f"does not match its {SCAN_CHECKS[bad][1]}", check=advise_check, checks=checks,
+            cause=(f"its {SCAN_CHECKS[good][1]} matches; chunk {self._chunk_key('points', index)} or its "
+                   f"{SCAN_CHECKS[bad][1].split()[-1]} in {self._chunk_key(bad, index)} is damaged"),
+        )
 
     def read_row(self, index: int, *, advise_check: bool = True) -> np.ndarray:
         """The whole padded row ``(P_max, C)`` of scan ``index``, unchecked.
@@ -248,13 +327,13 @@ class StoredSequence:
 
         Args:
             index: the scan's index in the sequence.
-            check: compare the scan with its stored checksum (``False`` only to measure what the
-                check costs).
+            check: compare the scan with its stored digest (schema 2) or checksum (schema 1)
+                (``False`` only to measure what the check costs).
 
         Raises:
             DamagedScanError: the scan's chunk file is missing, cannot be decoded or does not match
-                the scan's checksum (one line naming the store, sequence, frame and chunk, and what
-                to do).
+                the scan's digest or checksum (one line naming the store, sequence, frame and
+                chunk, and what to do).
         """
         index = int(index)
         if not 0 <= index < self.num_scans:
@@ -360,19 +439,18 @@ class PoseStore:
         if meta.get("format") != FORMAT_NAME:
             raise StoreError(f"{self.location} is not a hapose store (no 'hapose' format attribute)")
         version = meta.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version not in READ_SCHEMAS:
             import hapose
 
-            if isinstance(version, int) and version > SCHEMA_VERSION:
+            schemas = f"{', '.join(map(str, READ_SCHEMAS[:-1]))} and {READ_SCHEMAS[-1]}"
+            if isinstance(version, int) and version > max(READ_SCHEMAS):
                 raise StoreError(
                     f"{self.location} was written by hapose {meta.get('hapose_version', '?')} with store schema "
-                    f"{version}; this hapose {hapose.__version__} reads schema {SCHEMA_VERSION}: upgrade hapose to "
+                    f"{version}; this hapose {hapose.__version__} reads schemas {schemas}: upgrade hapose to "
                     "read it"
                 )
-            raise StoreError(
-                f"{self.location} has store schema {version}; "
-                f"this hapose reads schema {SCHEMA_VERSION}"
-            )
+            raise StoreError(f"{self.location} has store schema {version}; this hapose reads schemas {schemas}")
+        self.schema_version: int = version
 
     @property
     def fingerprint(self) -> str:
@@ -432,7 +510,8 @@ class PoseStore:
                 f"{self.location}: sequence {name} cannot be opened ({name}/zarr.json: {_reason(exc)}); "
                 f"the sequence is damaged, {rebuild_advice(self.location, name, self.attrs)}"
             ) from None
-        return StoredSequence(name=name, entry=entry, group=group, location=self.location, store_attrs=self.attrs)
+        return StoredSequence(name=name, entry=entry, group=group, location=self.location, store_attrs=self.attrs,
+                              schema_version=self.schema_version)
 
     def check_arrays(self, seq: StoredSequence) -> None:
         """Open every array a sequence must hold (a sequence is complete only if they all open).
@@ -440,7 +519,7 @@ class PoseStore:
         Raises:
             IntegrityError: one line naming the first array that does not open and what to do.
         """
-        expected = (*PER_SCAN_ARRAYS, "shard_done", "timestamps", "frame_ids", "T_cam0_velo")
+        expected = (*per_scan_arrays(self.schema_version), "shard_done", "timestamps", "frame_ids", "T_cam0_velo")
         if seq.entry.get("has_gt"):
             expected += ("poses", "relative_poses")
         for arr in expected:
@@ -548,7 +627,9 @@ class PoseStore:
         }
 
     def verify(self, progress=None) -> dict[str, int]:
-        """Read every chunk of every sequence and check it against the recorded checksums.
+        """Read every chunk of every sequence and check it against the recorded checksums (sha256)
+        and, in a schema-2 store, digests (xxh3_64): both, so that a scan that matches only one is
+        named with the one it does not match.
 
         Args:
             progress: optional callable ``progress(n)`` called after each scan read.
@@ -568,7 +649,10 @@ class PoseStore:
                 raise IntegrityError(
                     f"sequence {name} is marked complete but shards {np.flatnonzero(done == 0).tolist()} are unwritten"
                 )
-            s.array("checksums")  # the checksums and metadata against the content fingerprint
+            # before any scan is compared with them: the digests (schema 1: the checksums) and metadata
+            # against the content fingerprint, then a schema-2 sequence's checksums against theirs
+            for hashes in (*s.read_checks, *s.scan_checks):
+                s._stored(hashes)
             S = int(g.attrs["scans_per_shard"])
             for start in range(0, s.num_scans, S):
                 try:
@@ -577,7 +661,7 @@ class PoseStore:
                     block = None
                 for i in range(start, min(start + S, s.num_scans)):
                     row = block[i - start] if block is not None else s.read_row(i, advise_check=False)
-                    s.check_scan(i, row, advise_check=False)
+                    s.check_scan(i, row, advise_check=False, checks=s.scan_checks)
                     if progress is not None:
                         progress(1)
             checked[name] = s.num_scans

@@ -40,10 +40,13 @@ from hapose.store.lock import LOCK_NAME, StoreLock
 from hapose.store.schema import (
     FORMAT_NAME,
     META_ARRAYS,
+    READ_SCHEMAS,
     SCHEMA_VERSION,
+    checksums_fingerprint,
     content_fingerprint,
     num_shards,
     scan_checksum,
+    scan_digest,
     shard_bounds,
 )
 
@@ -130,6 +133,19 @@ class StoreWriter:
     metadata consolidated into its root ``zarr.json`` (what URL readers open it from); any change of
     the store's structure first drops it, so consolidated metadata is never out of date.
 
+    A store is written on in its own schema: a schema-1 store (an older hapose's, without
+    ``digests``) is resumed, extended and rebuilt sequence by sequence as schema 1, never mixed or
+    replaced for its schema (a warning says so; a new store is schema 2).
+
+    Args:
+        location: the store's folder or URL.
+        config: the preprocessing config.
+        overwrite: replace a store of another config (or of a schema this hapose does not write),
+            and rebuild the sequences planned again.
+        storage_options: the filesystem's options for a URL.
+        schema_version: the schema of a new (or replaced) store: :data:`SCHEMA_VERSION`, or 1 as
+            an older hapose wrote it (no ``digests``; for tests of reading such stores).
+
     Raises:
         StoreError: the location is not empty and not a hapose store, cannot be created, or is an
             ``http(s)://`` URL (read-only).
@@ -138,11 +154,14 @@ class StoreWriter:
     """
 
     def __init__(self, location: str | Path, config: PreprocessConfig, *, overwrite: bool = False,
-                 storage_options: dict | None = None):
+                 storage_options: dict | None = None, schema_version: int = SCHEMA_VERSION):
         if is_read_only_url(location):
             raise read_only_error(str(location))
+        if schema_version not in READ_SCHEMAS:
+            raise ValueError(f"schema_version must be one of {READ_SCHEMAS}, not {schema_version!r}")
         check_storage_options(location, storage_options)  # before anything is written
         self.location = str(location)
+        self.schema_version = schema_version
         self.config = config
         self.fingerprint = config_fingerprint(config)
         self.overwrite = overwrite
@@ -276,7 +295,7 @@ class StoreWriter:
         return {
             "hapose": {
                 "format": FORMAT_NAME,
-                "schema_version": SCHEMA_VERSION,
+                "schema_version": self.schema_version,
                 "hapose_version": hapose.__version__,
             },
             "channels": list(CHANNELS),
@@ -292,7 +311,8 @@ class StoreWriter:
         self.root = zarr.create_group(store, attributes=self._root_attrs())
 
     def _open_existing(self, store) -> None:
-        """Open a hapose store of this schema and config.
+        """Open a hapose store of a schema this hapose writes (:data:`READ_SCHEMAS`) and of this
+        config; what is written into it is written in its schema.
 
         Raises:
             StoreError: it cannot be opened; StoreMismatchError: another schema or config.
@@ -309,9 +329,10 @@ class StoreWriter:
             ) from None
         attrs = dict(self.root.attrs)
         meta = attrs.get("hapose", {})
-        if meta.get("schema_version") != SCHEMA_VERSION:
+        version = meta.get("schema_version")
+        if version not in READ_SCHEMAS:
             raise StoreMismatchError(
-                f"{self.location} has store schema {meta.get('schema_version')}, this hapose writes "
+                f"{self.location} has store schema {version}, this hapose writes "
                 f"schema {SCHEMA_VERSION}; write to a new store or pass --overwrite"
             )
         if attrs.get("config_fingerprint") != self.fingerprint:
@@ -319,6 +340,16 @@ class StoreWriter:
             raise StoreMismatchError(
                 f"{self.location} was written with another preprocessing config ({diff}); "
                 "write to a new store or pass --overwrite to replace it"
+            )
+        # Written on in its own schema: upgrading in place would change the content fingerprints of
+        # its complete sequences (and so the store's, which checkpoints record), and replacing it
+        # would make 'rebuild it with ... --overwrite' of one damaged sequence delete all the others.
+        self.schema_version = version
+        if version < SCHEMA_VERSION:
+            logger.warning(
+                "%s has store schema %d (an older hapose's, without per-scan digests): it is written on in "
+                "schema %d, whose scans are checked with sha256 on read (slower for large padding.max_points); "
+                "preprocess into a new store for schema %d", self.location, version, version, SCHEMA_VERSION,
             )
         self._remove_partial_files()
 
@@ -450,6 +481,8 @@ class StoreWriter:
             "ground_plane": ("float32", (4,), np.nan),
             "checksums": ("uint8", (32,), 0),
         }
+        if self.schema_version >= 2:
+            per_scan["digests"] = ("uint8", (8,), 0)
         for name, (dtype, tail, fill) in per_scan.items():
             g.create_array(
                 name, shape=(F, *tail), chunks=(S, *tail), dtype=dtype, compressors=comp, fill_value=fill
@@ -469,7 +502,8 @@ class StoreWriter:
             g["relative_poses"].attrs.update({"frame": "T_veloi_velo(i+1): scan i+1 in scan i's LiDAR frame"})
 
     def finish_sequence(self, name: str) -> str:
-        """Check every shard is written, record the content fingerprint and mark complete."""
+        """Check every shard is written, record the content fingerprint (and in schema 2 the
+        checksums' fingerprint) and mark complete."""
         g = self.root[name]
         done = np.asarray(g["shard_done"][:])
         if not done.all():
@@ -483,7 +517,13 @@ class StoreWriter:
             for leftover in (path / name).rglob("*.partial"):
                 leftover.unlink(missing_ok=True)
         meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
-        fp = content_fingerprint(np.asarray(g["checksums"][:]), meta)
+        checksums = np.asarray(g["checksums"][:])
+        if self.schema_version >= 2:
+            fp = content_fingerprint(np.asarray(g["digests"][:]), meta, schema_version=self.schema_version)
+            fingerprints = {"content_fingerprint": fp, "checksums_fingerprint": checksums_fingerprint(checksums)}
+        else:
+            fp = content_fingerprint(checksums, meta, schema_version=self.schema_version)
+            fingerprints = {"content_fingerprint": fp}
         entry = self.sequences[name]
         # The missing scans are the ones stored as not ok; a reason a killed run could not record
         # (its shard written, the driver gone) is named as such.
@@ -493,7 +533,7 @@ class StoreWriter:
             reasons.setdefault(str(f), "unusable after preprocessing (its reason was lost by an interrupted run)")
         entry.update({
             "complete": True,
-            "content_fingerprint": fp,
+            **fingerprints,
             "missing_frames": missing,
             "missing_reasons": {str(f): reasons[str(f)] for f in missing},
         })
@@ -533,9 +573,12 @@ def write_shard(
     if len(results) != stop - start:
         raise StoreError(f"shard {shard} of sequence {name} needs {stop - start} scans, got {len(results)}")
     store = open_zarr_store(location, storage_options=storage_options)
-    g = zarr.open_group(store, mode="r+", zarr_format=3, use_consolidated=False)[name]
+    root = zarr.open_group(store, mode="r+", zarr_format=3, use_consolidated=False)
+    g = root[name]
     if g["shard_done"][shard]:
         return 0
+    # the store's schema, not the array's presence: a schema-2 store missing its digests array fails here
+    with_digests = root.attrs["hapose"]["schema_version"] >= 2
     P, C = g["points"].shape[1:]
     points = np.zeros((stop - start, P, C), dtype=np.float32)
     counts = np.zeros(stop - start, dtype=np.int32)
@@ -554,5 +597,8 @@ def write_shard(
     g["scan_ok"][start:stop] = ok
     g["ground_plane"][start:stop] = planes
     g["checksums"][start:stop] = checksums
+    if with_digests:
+        # chunked like checksums, one chunk a shard: written whole by this task alone
+        g["digests"][start:stop] = np.stack([scan_digest(points[j], counts[j]) for j in range(stop - start)])
     g["shard_done"][shard] = 1
     return stop - start

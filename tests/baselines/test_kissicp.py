@@ -76,3 +76,30 @@ def test_real_sequence_07(kitti_sample, deskew, t_bound, r_bound):
     # Measured: 0.045 m / 0.0025 rad without deskewing, 0.039 m / 0.0063 rad with (GT moves 1.1 m);
     # docs/baselines.md says why deskewing does not help on KITTI's odometry scans.
     assert t < t_bound and r < r_bound
+
+
+def test_a_scan_needs_usable_points_in_the_methods_range():
+    from hapose.baselines.base import MIN_USABLE_POINTS, unusable_reason
+    from hapose.baselines.multiway import MultiwayConfig
+
+    rng = np.random.default_rng(0)
+    kiss = KissICPConfig(min_range=2.0).usable_range
+    assert kiss == (2.0, 100.0) and MultiwayConfig().usable_range == (0.0, 10_000.0)
+    pts = rng.uniform(-50, 50, size=(200, 4)).astype(np.float32)
+    pts[:, 2] = 0.0
+    assert unusable_reason(pts, kiss, "kiss-icp") is None
+    assert unusable_reason(np.full((9, 4), np.nan, np.float32), kiss, "kiss-icp") == (
+        "keeps 0 points kiss-icp can register, fewer than 32 (all 9 are NaN or inf)")
+    assert unusable_reason(np.zeros((0, 4), np.float32), kiss, "kiss-icp") == (
+        "keeps 0 points kiss-icp can register, fewer than 32 (the file holds no point)")
+    near = np.c_[rng.uniform(-1, 1, size=(100, 3)) / 2, np.zeros(100)].astype(np.float32)  # within 2 m: cropped
+    assert unusable_reason(near, kiss, "kiss-icp") == (
+        "keeps 0 points kiss-icp can register, fewer than 32 (none of its 100 finite points lies in the range "
+        "2-100 m)")
+    # kiss-icp's own rule: strictly inside the range; a point at 100 m, an inf or a 1e30 one is out
+    few = np.vstack([pts[: MIN_USABLE_POINTS - 1], [[100, 0, 0, 0], [np.inf, 0, 0, 0], [1e30, 0, 0, 0]]])
+    few = few.astype(np.float32)
+    assert np.all(np.linalg.norm(pts[: MIN_USABLE_POINTS - 1, :3], axis=1) > 2.0)
+    assert unusable_reason(few, kiss, "kiss-icp") == (
+        "keeps 31 points kiss-icp can register, fewer than 32 (31 of its 34 points are finite and within 2-100 m)")
+    assert unusable_reason(np.vstack([few, pts[40:41]]), kiss, "kiss-icp") is None

@@ -100,6 +100,42 @@ def test_broken_scan_is_skipped_and_interpolated(kitti_sample, tmp_path):
     assert np.all((T[4, [3, 7, 11]] - T[3, [3, 7, 11]]) * (T[5, [3, 7, 11]] - T[4, [3, 7, 11]]) >= -1e-9)
 
 
+@pytest.mark.parametrize("method, xyz, why", [
+    ("kiss-icp", np.nan, "all 500 are NaN or inf"),
+    # all at the sensor's origin (a zeroed file): nothing in the range of either method
+    ("open3d-multiway", 0.0, "none of its 500 finite points lies in the range 0-10000 m"),
+])
+def test_a_scan_without_usable_points_is_an_error_then_missing_with_skip(kitti_tree, tmp_path, method, xyz, why):
+    root = kitti_tree(num_scans=4)  # of 500 points
+    scan = root / "sequences" / "00" / "velodyne" / "000002.bin"
+    points = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
+    points[:, :3] = xyz
+    points.tofile(scan)
+    out = tmp_path / "out"
+    reason = f"{scan} keeps 0 points {method} can register, fewer than 32 ({why})"
+    r = invoke("baseline", method, root, out, "--workers", 1, "-q")
+    assert (r.exit_code, r.stderr) == (
+        2, f"error: {reason}; check the scan against the KITTI archive, or pass --skip-bad-scans to record it as "
+        "missing\n")
+    assert not out.exists()
+    r = invoke("baseline", method, root, out, "--workers", 1, "-q", "--skip-bad-scans")
+    assert r.exit_code == 0, r.output
+    assert f"skipping bad scan: {reason}" in r.stderr
+    assert json.loads((out / "run.json").read_text())["sequences"]["00"]["missing_frames"] == [2]
+    from drives import TR
+
+    from hapose.trajectories import kitti_camera_to_velo
+
+    T = rows(out / "00.txt")
+    assert T.shape == (4, 12)
+    T_cam = np.tile(np.eye(4), (len(T), 1, 1))
+    T_cam[:, :3] = T.reshape(-1, 3, 4)
+    t = kitti_camera_to_velo(T_cam, np.vstack([TR, [0, 0, 0, 1]]))[:, :3, 3]  # the tree's calib.txt Tr
+    # interpolated in time (in the LiDAR frame) between its neighbours, 0.1 s either side: the midpoint
+    np.testing.assert_allclose(t[2], (t[1] + t[3]) / 2, atol=1e-6)
+    assert np.abs(t[2] - t[1]).max() > 1e-3  # not a copy of a neighbour
+
+
 def test_help_lists_the_comparison_commands():
     r = invoke("--help")
     assert r.exit_code == 0

@@ -9,7 +9,7 @@ import numpy as np
 
 from hapose.preprocess import PreprocessConfig, ScanResult
 from hapose.store import SequenceMeta, StoreWriter, write_shard
-from hapose.store.schema import scan_checksum, shard_bounds
+from hapose.store.schema import READ_SCHEMAS, SCHEMA_VERSION, scan_checksum, scan_digest, shard_bounds
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "store.md"
 
@@ -55,3 +55,35 @@ def test_documented_checksum_recipe_matches(tmp_path):
     pts = np.random.default_rng(1).normal(size=(8, 7)).astype(np.float32)
     doc = hashlib.sha256(pts.astype("<f4").tobytes() + np.int32(5).astype("<i4").tobytes()).digest()
     assert bytes(scan_checksum(pts, 5)) == doc
+
+
+def test_documented_digest_recipe_matches():
+    import xxhash
+
+    pts = np.random.default_rng(2).normal(size=(8, 7)).astype(np.float32)
+    data = pts.astype("<f4").tobytes() + np.int32(5).astype("<i4").tobytes()
+    assert bytes(scan_digest(pts, 5)) == xxhash.xxh3_64(data).digest()
+
+
+def _table(heading: str) -> list[list[str]]:
+    """The rows (cells, first column unquoted) of the first table under a heading of docs/store.md."""
+    lines = DOC.read_text().split(f"\n{heading}\n", 1)[1].splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    rows = lines[start + 2: end]  # past the header and its rule
+    return [[c.strip().strip("`") for c in row.strip("|").split("|")] for row in rows]
+
+
+def test_the_documented_schema_is_the_one_written(tmp_path):
+    import zarr
+
+    assert DOC.read_text().splitlines()[0] == f"# The hapose store (schema version {SCHEMA_VERSION})"
+    assert [int(r[0]) for r in _table("### Schema versions")] == sorted(READ_SCHEMAS, reverse=True)
+    documented = {r[0]: (r[1], r[2]) for r in _table("## One group per sequence (`\"00\"`, `\"07\"`, ...)")}
+    root = zarr.open_group(str(_store(tmp_path)), mode="r")
+    assert root.attrs["hapose"]["schema_version"] == SCHEMA_VERSION
+    written = {name: arr for name, arr in root["07"].arrays()}
+    assert set(documented) == set(written)
+    for name, arr in written.items():
+        assert documented[name][1] == str(arr.dtype), name
+        assert len([d for d in documented[name][0].strip("()").split(",") if d.strip()]) == arr.ndim, name

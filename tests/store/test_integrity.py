@@ -160,8 +160,8 @@ def test_damaged_metadata_fails_the_sequence(store, tmp_path):
     zarr.open_group(str(store), mode="r+")["00"]["poses"][2, 0, 3] = 5.0
     seq = PoseStore(store).sequence("00")
     line = (
-        f"{store}: the content fingerprint does not match sequence 00's checksums and metadata arrays (one of "
-        f"checksums, poses, relative_poses, timestamps, frame_ids, T_cam0_velo changed); {advice(store, check=False)}"
+        f"{store}: the content fingerprint does not match sequence 00's digests and metadata arrays (one of "
+        f"digests, poses, relative_poses, timestamps, frame_ids, T_cam0_velo changed); {advice(store, check=False)}"
     )
     for read in (lambda: seq.poses_velo, lambda: PoseStore(store).sequence("00").scan(0)):
         with pytest.raises(IntegrityError) as exc:
@@ -171,7 +171,7 @@ def test_damaged_metadata_fails_the_sequence(store, tmp_path):
     with pytest.raises(IntegrityError) as exc:
         PoseStore(copy).verify()
     assert str(exc.value) == (
-        f"{copy}: the content fingerprint does not match sequence 00's checksums and metadata arrays (chunk file "
+        f"{copy}: the content fingerprint does not match sequence 00's digests and metadata arrays (chunk file "
         f"00/poses/c/0/0/0 does not exist); {REBUILD.format(store=copy)}"
     )
 

@@ -174,8 +174,9 @@ def test_opening_an_s3_store_and_reading_a_scan_takes_few_requests(s3_server, s3
     assert opened == [("GET", url.replace("s3://", "/") + "/zarr.json", "200")], opened
     np.testing.assert_array_equal(seq.scan(4), rows[4])
     read = s3_server.requests[start + 1:]
-    # the shard's index and the scan's chunk (2), num_points and checksums (one chunk a shard:
-    # 2 x 3), the five metadata arrays of the content fingerprint (5): 13, all GETs
+    # the shard's index and the scan's chunk (2), num_points and digests (one chunk a shard: 2 x 3;
+    # the checksums, which reads do not check, are not read), the five metadata arrays of the
+    # content fingerprint (5): 13, all GETs
     assert len(read) <= 13 and {m for m, _, _ in read} == {"GET"}, read
     seq.scan(5)  # the same shard: its index again and the chunk
     assert len(s3_server.requests) - start - 1 - len(read) <= 2
