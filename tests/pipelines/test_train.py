@@ -247,13 +247,23 @@ def test_bad_inputs(sample_store, tmp_path):
 
 
 @pytest.mark.kitti
-def test_a_run_from_before_the_config_sections_resumes(sample_store, tmp_path):
+def test_a_run_from_before_the_config_sections_resumes(kitti_sample, dask_client, tmp_path):
     """A run folder whose last.pt the trainer of commit aa1fc9e wrote (flat model config), on the
-    same store: resuming with its config, now in sections, is accepted; it had finished its 3
-    steps, so nothing is left to do and its weights stay as they were."""
+    same store (the sample through the fast preset, in store schema 1 as then): resuming with its
+    config, now in sections, is accepted; it had finished its 3 steps, so nothing is left to do and
+    its weights stay as they were."""
     from pathlib import Path
 
+    from hapose.pipelines.preprocess import run_preprocess
     from hapose.pipelines.train import RunConfig
+    from hapose.preprocess import load_preprocess_config
+    from hapose.store import StoreWriter
+
+    sample_store = tmp_path / "schema1.zarr"
+    with StoreWriter(sample_store, load_preprocess_config("fast"), schema_version=1):
+        pass  # a schema-1 store stays schema 1 when preprocessing goes on in it
+    run_preprocess(kitti_sample, sample_store, config=load_preprocess_config("fast"), client=dask_client,
+                   progress=False)
 
     legacy = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints" / "cpu_like.pt"
     run = tmp_path / "old"
