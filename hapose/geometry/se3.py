@@ -118,6 +118,28 @@ def to_kitti_rows(T: np.ndarray) -> np.ndarray:
     return T[..., :3, :].reshape(*T.shape[:-2], 12)
 
 
+def nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """The rigid transforms nearest to ``T`` (Frobenius norm of the rotation block): each ``(3, 3)``
+    block projected onto SO(3) through its SVD, translations kept.
+
+    Open3D's ICP returns rotation blocks off orthonormal by up to 2e-5 (single-precision
+    accumulation); chained over a drive those drift apart from any rigid trajectory, and a pose
+    graph fitted to them moves poses along the directions the scans constrain least.
+
+    Args:
+        T: ``(..., 4, 4)`` near-rigid transforms.
+
+    Returns:
+        ``(..., 4, 4)`` float64 rigid transforms.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    U, _, Vt = np.linalg.svd(T[..., :3, :3])
+    d = np.sign(np.linalg.det(U @ Vt))
+    U = U.copy()
+    U[..., :, 2] *= d[..., None]  # a reflection's nearest rotation flips the least singular direction
+    return make_se3(U @ Vt, T[..., :3, 3])
+
+
 def rotation_about_axis(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Rodrigues' formula, batched.
 

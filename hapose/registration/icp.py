@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapose.geometry import nearest_rigid
+
 
 @dataclass(frozen=True)
 class PairResult:
@@ -85,6 +87,7 @@ def register_pair(
     max_iterations: int,
     min_fitness: float,
     max_correction: tuple[float, float],
+    min_correspondences: int = 1,
 ) -> PairResult:
     """Point-to-plane ICP of ``source`` (scan j) onto ``target`` (scan i) from ``init_T_i_j``.
 
@@ -95,6 +98,7 @@ def register_pair(
         max_distance: correspondence distance (m).
         max_iterations: ICP iterations at most.
         min_fitness: below this share of matched points the result is not accepted.
+        min_correspondences: nor below this number of them (a scan of a few points matches whole).
         max_correction: ``(m, rad)``: a result further than this from the guess is not accepted
             (ICP slid along a corridor or locked onto another structure).
 
@@ -110,12 +114,14 @@ def register_pair(
         source, target, max_distance, init, reg.TransformationEstimationPointToPlane(),
         reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=max_iterations),
     )
-    T = np.asarray(res.transformation, dtype=np.float64).copy()
+    # projected onto SE(3): Open3D's rotation is off orthonormal by up to 2e-5 (geometry.nearest_rigid)
+    T = nearest_rigid(res.transformation)
     pairs = np.asarray(res.correspondence_set)
     n = len(pairs)
     info = plane_information(np.asarray(target.points)[pairs[:, 1]], np.asarray(target.normals)[pairs[:, 1]]) \
         if n else np.zeros((6, 6))
     dt, dr = correction_size(init, T)
-    accepted = bool(res.fitness >= min_fitness and dt <= max_correction[0] and dr <= max_correction[1])
+    accepted = bool(res.fitness >= min_fitness and n >= min_correspondences
+                    and dt <= max_correction[0] and dr <= max_correction[1])
     return PairResult(i, j, T, init, info, float(res.fitness), float(res.inlier_rmse), int(n), accepted,
                       time.perf_counter() - t0)

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hapose.geometry import nearest_rigid
+
 
 @dataclass(frozen=True)
 class PoseEdge:
@@ -103,13 +105,17 @@ def optimize_pose_graph(
     import scipy.sparse.linalg as spla
     from scipy.spatial.transform import Rotation
 
-    poses = np.array(init_poses, dtype=np.float64)
+    # rigid, as the measurements below: a start chained from near-rigid steps is not, and the
+    # solver would take its rotations' scale out of the translations
+    poses = nearest_rigid(init_poses)
     F = len(poses)
     if F < 2 or not edges:
         return GraphResult(poses, 0, 0.0, 0.0, np.ones(len(edges)))
     ii = np.array([e.i for e in edges])
     jj = np.array([e.j for e in edges])
-    Z = np.stack([e.T_i_j for e in edges]).astype(np.float64)
+    # rigid measurements: a rotation off orthonormal (Open3D's ICP: 2e-5) makes edges that a chain
+    # satisfies exactly disagree with every rigid trajectory (geometry.nearest_rigid)
+    Z = nearest_rigid(np.stack([e.T_i_j for e in edges]))
     Omega = np.stack([e.information for e in edges]).astype(np.float64)
     robust = np.array([e.robust for e in edges])
     R, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()

@@ -99,3 +99,24 @@ def test_is_rigid_rejects_scaled_reflected_and_bad_last_row():
     nan = T.copy()
     nan[0, 3] = np.nan
     assert is_rigid(np.stack([T, bad_scale, reflect, last, nan])).tolist() == [True, False, False, False, False]
+
+
+def test_nearest_rigid_projects_onto_se3():
+    from scipy.spatial.transform import Rotation
+
+    from hapose.geometry import nearest_rigid
+
+    rng = np.random.default_rng(3)
+    R = Rotation.from_rotvec(rng.normal(0, 0.5, (20, 3))).as_matrix()
+    T = make_se3(R, rng.normal(0, 5, (20, 3)))
+    np.testing.assert_allclose(nearest_rigid(T), T, atol=1e-12)  # rigid ones stay
+    off = T.copy()
+    off[:, :3, :3] *= 1 - 2e-5  # as Open3D's ICP returns them: a scale off by 2e-5
+    off[:, 0, 1] += 1e-5  # and a shear
+    got = nearest_rigid(off)
+    assert is_rigid(got, atol=1e-12).all()
+    np.testing.assert_allclose(got[:, :3, :3], R, atol=2e-5)
+    np.testing.assert_array_equal(got[:, :3, 3], off[:, :3, 3])
+    flip = np.eye(4)
+    flip[2, 2] = -1  # a reflection has no rotation above it: the nearest is the identity's neighbour
+    assert np.linalg.det(nearest_rigid(flip)[:3, :3]) == pytest.approx(1.0)
