@@ -84,6 +84,8 @@ class KittiSequence:
         poses_velo: ``(F, 4, 4)`` GT poses of the LiDAR relative to the first scan, or ``None``.
         bad_scans: frame index -> why the scan cannot be used (one line naming the file), for scans
             skipped with ``skip_bad_scans``.
+        simulated: ``hapose simulate`` wrote the sequence (its record ``simulate/XX.json`` is
+            beside ``sequences/``): its scans have none of the elevation error KITTI's fix corrects.
     """
 
     root: Path
@@ -95,6 +97,7 @@ class KittiSequence:
     poses_velo: np.ndarray | None
     bad_scans: dict[int, str] = field(default_factory=dict)
     fingerprint: str = ""
+    simulated: bool = False
 
     def __len__(self) -> int:
         return len(self.scan_paths)
@@ -105,10 +108,15 @@ class KittiSequence:
 
     #: What :func:`hapose.datasets.open_drive` gives of every format: the source's name, what was
     #: assumed for lack of a file (nothing, here), whether KITTI's vertical-angle fix applies
-    #: (this is KITTI's own data) and whether scans may be read in any order at no cost.
+    #: (:attr:`kitti_correction`) and whether scans may be read in any order at no cost.
     source = "kitti-odometry"
-    kitti_correction = True
     random_access = True
+
+    @property
+    def kitti_correction(self) -> bool:
+        """Whether KITTI's vertical-angle fix applies: KITTI's own data, not a drive ``hapose
+        simulate`` wrote in KITTI's layout (the fix would bend its ground into a shallow cone)."""
+        return not self.simulated
 
     @property
     def assumed(self) -> dict[str, str]:
@@ -330,6 +338,7 @@ def _open_sequence(root: Path, name: str, skip_bad_scans: bool) -> KittiSequence
         poses_velo=poses_velo,
         bad_scans=bad_scans,
         fingerprint=fingerprint,
+        simulated=(root / "simulate" / f"{name}.json").is_file(),
     )
 
 

@@ -48,7 +48,9 @@ def test_folder_scans_times_and_tum_gt_equal_the_kitti_drive(sim_root, kitti_seq
     np.testing.assert_allclose(seq.poses_velo, kitti_seq.poses_velo, atol=1e-9)
     np.testing.assert_array_equal(seq.T_cam0_velo, np.eye(4))
     assert seq.assumed == {"T_cam0_velo": "identity: no calib.txt, the scans are taken as in the sensor frame"}
-    assert seq.kitti_correction is False and kitti_seq.kitti_correction is True
+    # neither gets KITTI's fix: a folder is not KITTI's own data, and the KITTI layout here is a
+    # simulated drive's (simulate/00.json says so), whose scans have no elevation error
+    assert seq.kitti_correction is False and kitti_seq.kitti_correction is False and kitti_seq.simulated
 
 
 def test_folder_with_calib_reads_camera_gt_in_kitti_rows(sim_root, kitti_seq, tmp_path):

@@ -150,3 +150,28 @@ def test_kiss_icp_baseline_on_a_folder_drive_writes_the_sensors_trajectory(sim_r
 
     run = json.loads((tmp_path / "kiss" / "run.json").read_text())
     assert run["parameters"]["kitti_correction"] is False and run["drive_format"] == "point-cloud-folder"
+
+
+def test_a_simulated_drive_gets_no_kitti_fix_whatever_the_preset(sim_root, kitti_store, dask_client, tmp_path):
+    """``hapose simulate``'s scans have no elevation error to fix: the fast preset stores them as the
+    sim preset does (the fix would bend their ground into a cone, which biases ICP's pitch). The
+    same files without simulate/'s record are taken for KITTI's own data, and fixed."""
+    import shutil
+
+    from hapose.datasets.kitti import open_kitti
+
+    assert (sim_root / "simulate" / "00.json").is_file() and open_kitti(sim_root)[0].kitti_correction is False
+    loc = tmp_path / "fast.zarr"
+    run_preprocess(sim_root, loc, config=load_preprocess_config("fast"), client=dask_client, progress=False)
+    assert PoseStore(loc).attrs["sequences"]["00"]["kitti_vertical_angle"] is False
+    for got, want in zip(_points(loc), _points(kitti_store), strict=True):
+        np.testing.assert_array_equal(got, want)
+    plain = tmp_path / "plain"
+    shutil.copytree(sim_root, plain, ignore=shutil.ignore_patterns("simulate"))
+    assert open_kitti(plain)[0].kitti_correction is True
+    fixed = tmp_path / "fixed.zarr"
+    run_preprocess(plain, fixed, config=load_preprocess_config("fast"), client=dask_client, progress=False)
+    assert PoseStore(fixed).attrs["sequences"]["00"]["kitti_vertical_angle"] is True
+    got, want = _points(fixed)[0], _points(kitti_store)[0]
+    # the fix raises a point 80 m out by 0.29 m: far points move, and with them the voxels and the ground
+    assert got.shape != want.shape or not np.array_equal(got, want)
