@@ -260,15 +260,28 @@ def test_a_run_from_before_the_config_sections_resumes(kitti_sample, dask_client
     from hapose.store import StoreWriter
 
     sample_store = tmp_path / "schema1.zarr"
-    with StoreWriter(sample_store, load_preprocess_config("fast"), schema_version=1):
+    fast = load_preprocess_config("fast")  # as it was then: before it kept the ground
+    fast = fast.model_copy(update={"ground": fast.ground.model_copy(update={"keep_points": 0})})
+    with StoreWriter(sample_store, fast, schema_version=1):
         pass  # a schema-1 store stays schema 1 when preprocessing goes on in it
-    run_preprocess(kitti_sample, sample_store, config=load_preprocess_config("fast"), client=dask_client,
-                   progress=False)
+    run_preprocess(kitti_sample, sample_store, config=fast, client=dask_client, progress=False)
+
+    import torch
+
+    from hapose.store import PoseStore
 
     legacy = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints" / "cpu_like.pt"
     run = tmp_path / "old"
     (run / "checkpoints").mkdir(parents=True)
-    shutil.copy(legacy, run / "checkpoints" / "last.pt")
+    # The old file as it is (format 1, flat model config), but for the fingerprint of its store:
+    # the same preprocessing gives other bytes with other versions of Open3D and numpy, and the
+    # store's identity is not what this test is about.
+    raw = torch.load(legacy, map_location="cpu", weights_only=False)
+    assert raw.get("format_version", 1) == 1 and "encoder" not in raw["config"]["model"]
+    raw["store_fingerprint"] = PoseStore(sample_store).fingerprint
+    torch.save(raw, run / "checkpoints" / "last.pt")
+    legacy = tmp_path / "as_written.pt"
+    shutil.copy(run / "checkpoints" / "last.pt", legacy)
     ckpt = read_checkpoint(legacy)
     report = run_train(sample_store, run, RunConfig.model_validate(ckpt["config"]), resume=True, progress=False)
     assert report.steps == 3
