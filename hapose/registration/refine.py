@@ -1,13 +1,16 @@
 """Geometric refinement of a drive's trajectory: ICP between nearby scans, one sparse pose graph.
 
-Given the scans of a drive (as stored: voxel-downsampled, ground removed, with normals) and an
-initial trajectory (the network's stitched windows, or the identity), refinement
+Given the scans of a drive (as stored: voxel-downsampled, with normals, the ground the store keeps
+beside the points included) and an initial trajectory (the network's stitched windows, or the
+identity), refinement
 
 1. registers every consecutive pair ``(i, i + 1)`` with point-to-plane ICP, seeded by the
    initial trajectory's relative pose (``seed="poses"``), or sequentially by the previous
    refined step (``seed="constant-velocity"``);
-2. registers the pairs further apart (``offsets``, e.g. ``(i, i + 2)``), seeded by composing the
-   refined consecutive steps between them, which are closer than any initial guess;
+2. registers the pairs further apart (``offsets``: by default 2, 3, 5 and 10 scans apart),
+   seeded by composing the refined consecutive steps between them, which are closer than any
+   initial guess; they are what holds a long drive's drift down, as a local map does for
+   scan-to-map odometry;
 3. puts all of them in one pose graph over the whole drive (:mod:`.pose_graph`): consecutive
    pairs as odometry edges, the others as robust edges, each with its ICP information; a
    consecutive pair that ICP could not register keeps the initial guess as a weak edge, so the
@@ -46,7 +49,8 @@ class RefineConfig(StrictModel):
 
     method: Literal["icp"] = "icp"
     offsets: tuple[int, ...] = Field(
-        (1, 2), min_length=1, description="pairs (i, i + d) registered, for each d; 1 must be among them"
+        (1, 2, 3, 5, 10), min_length=1,
+        description="pairs (i, i + d) registered, for each d; 1 must be among them (the longer ones hold drift down)",
     )
     max_distance: float = Field(
         1.0, gt=0, description="ICP correspondence distance (m) of the consecutive pairs; one stage, no coarse one"
@@ -56,6 +60,9 @@ class RefineConfig(StrictModel):
     )
     max_iterations: int = Field(30, ge=1, description="ICP iterations per pair at most")
     min_fitness: float = Field(0.3, ge=0, le=1, description="share of matched points below which a pair is dropped")
+    min_correspondences: int = Field(
+        100, ge=1, description="matched points below which a pair is dropped, whatever their share (a near-empty scan)"
+    )
     max_correction_m: float = Field(2.0, gt=0, description="a pair moved further than this from its guess is dropped")
     max_correction_rad: float = Field(0.2, gt=0, description="the same for rotation")
     point_sigma: float = Field(0.1, gt=0, description="m: scales ICP's per-point information into edge weights")
@@ -172,6 +179,7 @@ def refine_trajectory(
         raise ValueError(f"seed {seed!r}: expected poses or constant-velocity")
     threads = config.threads or os.cpu_count() or 1
     kw = dict(max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
+              min_correspondences=config.min_correspondences,
               max_correction=(config.max_correction_m, config.max_correction_rad))
     clouds = _Clouds(load_scan)
     steps: list[PairResult] = []

@@ -8,7 +8,7 @@ import pytest
 from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
-from hapose.geometry import inverse, make_se3
+from hapose.geometry import inverse, is_rigid, make_se3
 from hapose.registration.icp import register_pair, to_cloud
 from hapose.registration.pose_graph import PoseEdge, optimize_pose_graph
 from hapose.registration.refine import RefineConfig, refine_trajectory
@@ -119,7 +119,8 @@ def test_refinement_recovers_a_window_from_a_perturbed_start(window, seed):
     assert r_err < 0.002, r_err
     np.testing.assert_array_equal(res.poses_velo[0], np.eye(4))
     s = res.summary()
-    assert s["pairs"] == 9 + 8 and s["pairs_accepted"] == 17 and s["pairs_dropped"] == []
+    # the default offsets 1, 2, 3, 5 (and 10, which a window of 10 scans does not reach)
+    assert s["pairs"] == 9 + 8 + 7 + 5 and s["pairs_accepted"] == 29 and s["pairs_dropped"] == []
 
 
 def test_refinement_keeps_the_guess_where_icp_fails(window):
@@ -128,7 +129,8 @@ def test_refinement_keeps_the_guess_where_icp_fails(window):
     blank = [s if k != 5 else s[:5] for k, s in enumerate(scans)]  # scan 5 has 5 points left
     res = refine_trajectory(lambda k: blank[k], len(blank), truth, RefineConfig(threads=1, min_fitness=0.5))
     dropped = res.summary()["pairs_dropped"]
-    assert [3, 5] in dropped and [4, 5] in dropped and [5, 6] in dropped and [5, 7] in dropped
+    # every pair with scan 5: (0, 5) matches 4 of its 5 points, above min_fitness, below min_correspondences
+    assert dropped == [[4, 5], [5, 6], [3, 5], [2, 5], [0, 5], [5, 7], [5, 8]]
     # the graph stays connected through the kept guesses (here the truth) and the far pairs
     t_err, r_err = _errors(res.poses_velo, truth)
     assert t_err < 0.05 and r_err < 0.002
@@ -158,6 +160,31 @@ def test_pose_graph_fuses_noisy_pairs_better_than_the_chain():
     assert res.chi2_final < res.chi2_initial
     assert graph_err < 0.6 * chain_err, (graph_err, chain_err)
     np.testing.assert_allclose(res.poses[0], np.eye(4), atol=1e-12)
+
+
+def test_pose_graph_of_near_rigid_steps_keeps_the_steps():
+    """Open3D's ICP returns rotations off orthonormal by up to 2e-5, so a start chained from its
+    steps is not rigid either. A graph of consecutive pairs only is a chain: its poses must give
+    back each measured step. Before the start and the measurements were projected onto SE(3), the
+    solver moved a 1,000-scan drive by up to 9 mm a step along the street (the direction a street
+    constrains least), which turned 0.2 % drift into 0.8 %."""
+    rng = np.random.default_rng(1)
+    n = 600
+    steps = [make_se3(Rotation.from_euler("zyx", [0.01 * np.sin(k / 20), 0.002, 0.0]).as_matrix(), [0.9, 0.02, 0])
+             for k in range(n - 1)]
+    info = np.diag([1e4, 2e4, 5e4, 0.5, 30.0, 40.0])  # along the street (x) weakly constrained
+    edges = []
+    for i, S in enumerate(steps):
+        Z = S.copy()
+        Z[:3, :3] *= 1 - 1e-5 + rng.normal(0, 5e-6)  # a scale below 1, as Open3D's
+        edges.append(PoseEdge(i, i + 1, Z, info))
+    chain = [np.eye(4)]
+    for e in edges:
+        chain.append(chain[-1] @ e.T_i_j)
+    res = optimize_pose_graph(np.stack(chain), edges)
+    assert is_rigid(res.poses, atol=1e-9).all()
+    got = np.linalg.solve(res.poses[:-1], res.poses[1:])
+    np.testing.assert_allclose(got[:, :3, 3], np.stack([S[:3, 3] for S in steps]), atol=1e-6)
 
 
 def test_pose_graph_down_weights_a_wrong_robust_edge():
