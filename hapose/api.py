@@ -106,6 +106,7 @@ class PoseEstimator:
 
         from hapose.pipelines.predict import trajectory_from_scans
         from hapose.pipelines.preprocess import sequence_config
+        from hapose.preprocess import load_preprocess_config
         from hapose.preprocess.scan import preprocess_scan, too_few_points
         from hapose.trajectories import interpolate_missing
 
@@ -116,7 +117,12 @@ class PoseEstimator:
         cfg = self.preprocess_config
         if not kitti_correction:
             cfg = sequence_config(_NotKitti, cfg)
-        rows, valid = [], np.zeros(K, dtype=bool)
+        refine = self.predict_config.refine is not None
+        if refine and not cfg.ground.keep_points:
+            # the ground the default preset keeps for the refinement (a model's config may predate it)
+            keep = load_preprocess_config("fast").ground.keep_points
+            cfg = cfg.model_copy(update={"ground": cfg.ground.model_copy(update={"keep_points": keep})})
+        rows, ground, valid = [], [], np.zeros(K, dtype=bool)
         for i in tqdm(range(K), desc="preprocess", unit="scan", disable=not progress):
             result = preprocess_scan(_as_scan(scans[i], i), i, cfg)
             problem = too_few_points(result, cfg)
@@ -124,6 +130,8 @@ class PoseEstimator:
                 logger.warning("scan %d %s; its pose is interpolated", i, problem)
                 continue
             rows.append(result.points[: result.num_points])
+            if refine and result.ground_points is not None:
+                ground.append(result.ground_points[: result.ground_num_points])
             valid[i] = True
         indices = np.flatnonzero(valid)
         if len(indices) < 2:
@@ -133,8 +141,11 @@ class PoseEstimator:
         sampled = self._sampler.split(np.stack([
             self._sampler.sample_rows([r], np.random.default_rng([seed, int(i)]))[0] for r, i in zip(rows, indices)
         ]))
+        # what the refinement registers: the scan's points and its ground, as a store keeps them
+        icp_rows = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
+            [r[:, :6] for r in rows]
         poses_velo, _ = trajectory_from_scans(self._model, sampled, self.predict_config,
-                                              load_rows=lambda k: rows[k][:, :6], progress=progress)
+                                              load_rows=lambda k: icp_rows[k], progress=progress)
         T = np.full((K, 4, 4), np.nan)
         T[valid] = poses_velo
         return interpolate_missing(T, valid, times)

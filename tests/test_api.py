@@ -95,7 +95,11 @@ def test_the_estimator_runs_the_bundled_models_preset(estimator):
     from hapose.preprocess import load_preprocess_config
 
     assert estimator.source == "bundled:hapose-cpu-v1.pt"
-    assert estimator.preprocess_config == load_preprocess_config("fast")
+    # the default preset as the model was trained on it, before the preset kept the ground for ICP
+    fast = load_preprocess_config("fast")
+    assert estimator.preprocess_config.ground.keep_points == 0 and fast.ground.keep_points == 4096
+    assert estimator.preprocess_config == fast.model_copy(
+        update={"ground": fast.ground.model_copy(update={"keep_points": 0})})
     assert (estimator.predict_config.window, estimator.predict_config.stride) == (10, 9)
 
 

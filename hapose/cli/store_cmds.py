@@ -143,6 +143,12 @@ def inspect(
                 f"{'DAMAGED' if s.get('damaged') else 'yes' if s['complete'] else 'NO':>10}"
                 f"{human_bytes(s['bytes_stored']) if s['bytes_stored'] is not None else '-':>12}"
             )
+        grounds = [s for s in info["sequences"] if s.get("max_ground_points")]
+        if grounds:
+            typer.echo("")
+        for s in grounds:
+            typer.echo(f"ground    {s['name']}: {s['mean_ground_points']:.0f} points a scan on average (at most "
+                       f"{s['max_ground_points']}), kept for --refine icp")
         reasons = [(s["name"], f, why) for s in info["sequences"] for f, why in s.get("missing_reasons", {}).items()]
         if reasons:
             typer.echo("")

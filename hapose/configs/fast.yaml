@@ -12,6 +12,8 @@ preprocess:
     enabled: true
     distance_threshold: 0.15
     num_iterations: 200
+    # removed ground kept beside the points for --refine icp (not seen by the network)
+    keep_points: 4096
   normals:
     radius: 1.5
     max_nn: 20

@@ -16,6 +16,8 @@ preprocess:
     max_height: -1.0
     max_tilt_deg: 10.0
     max_candidates: 10000
+    # removed ground kept beside the points for --refine icp (not seen by the network)
+    keep_points: 16384
   normals:
     radius: 0.5
     max_nn: 30

@@ -324,7 +324,9 @@ def check_preprocess_config(ckpt: dict, ckpt_name: str, store, *, allow_mismatch
 
 def stored_rows(seq, channels: list[str], indices: np.ndarray):
     """What the refinement reads of a stored sequence: ``load_rows(k)`` -> the rows ``(N, 6)``
-    x y z nx ny nz (LiDAR frame) of scan ``indices[k]``, checked against its checksum.
+    x y z nx ny nz (LiDAR frame) of scan ``indices[k]`` followed by its removed ground's where the
+    sequence keeps it (:attr:`~hapose.store.StoredSequence.has_ground`), each checked against its
+    digest.
 
     Args:
         seq: the :class:`~hapose.store.StoredSequence`.
@@ -342,7 +344,20 @@ def stored_rows(seq, channels: list[str], indices: np.ndarray):
             "that 'hapose preprocess' stores"
         )
     cols = [channels.index(c) for c in ("x", "y", "z", "nx", "ny", "nz")]
-    return lambda k: seq.scan(int(indices[k]))[:, cols]
+    if not seq.has_ground:
+        return lambda k: seq.scan(int(indices[k]))[:, cols]
+    return lambda k: np.vstack([seq.scan(int(indices[k]))[:, cols], seq.ground(int(indices[k]))[:, cols]])
+
+
+def warn_no_ground(seq) -> None:
+    """Log that a sequence's refinement goes without the ground, and why."""
+    why = (f"store schema {seq.schema_version}, an older hapose's" if seq.schema_version < 3
+           else "preprocessed with ground.keep_points 0")
+    logger.warning(
+        "sequence %s in %s keeps no ground points (%s): --refine icp registers its scans without their ground, "
+        "which leaves height, roll and pitch less constrained; preprocess it again with the default preset to "
+        "keep them", seq.name, seq.location, why,
+    )
 
 
 def run_predict(
@@ -455,8 +470,12 @@ def run_predict(
                 )
         t_read = time.perf_counter() - t0
         load_rows = stored_rows(seq, store.channels, indices) if cfg.refine is not None else None
+        if cfg.refine is not None and not seq.has_ground:
+            warn_no_ground(seq)
         poses_velo, figures = trajectory_from_scans(model, scans, cfg, load_rows=load_rows, name=name,
                                                     progress=progress)
+        if cfg.refine is not None:
+            figures["refine"]["ground"] = seq.has_ground
         info = {
             "num_scans": int(len(valid)),
             "windows": figures.pop("windows"),

@@ -43,6 +43,11 @@ class GroundConfig(StrictModel):
     about 8x faster at 0.05 m voxels); a plane is accepted as ground only when its normal is
     within ``max_tilt_deg`` of the sensor's z axis. The points within ``distance_threshold`` of the
     accepted plane are removed from the whole scan.
+
+    The network never sees the ground, but ICP needs it (it fixes height, roll and pitch): with
+    ``keep_points`` above 0 the removed points are kept too, with normals of their own, in a
+    store's ``ground_points`` array (a uniform subsample above ``keep_points``), which
+    ``hapose predict --refine icp`` registers beside the scan's points.
     """
 
     enabled: bool = True
@@ -52,6 +57,17 @@ class GroundConfig(StrictModel):
     max_height: float = -1.0
     max_tilt_deg: float = Field(10.0, gt=0.0, le=90.0)
     max_candidates: int | None = Field(10_000, ge=3, description="None fits on every candidate")
+    keep_points: int = Field(
+        0, ge=0, description="removed ground points kept per scan for --refine icp (subsampled above); 0 keeps none"
+    )
+
+    @model_serializer(mode="wrap")
+    def _keep_points_only_when_set(self, handler):
+        # As padding.min_points: a store (and a checkpoint) of the default keeps its fingerprint.
+        data = handler(self)
+        if self.keep_points == 0:
+            data.pop("keep_points", None)
+        return data
 
 
 NORMALS_METHOD_DEFAULT = "open3d"
@@ -171,8 +187,9 @@ def _model_input_fields(config: dict) -> dict[str, object]:
 
     # normals.method only orders the neighbour search (the neighbourhoods, so the normals, are the
     # same: docs/store.md, "Normals methods"); a model reads a store of either method
+    # ground.keep_points only keeps the removed ground beside the points, for the refinement
     return {k: v for k, v in flatten(config).items()
-            if not k.startswith("store.") and k not in ("padding.seed", "normals.method")}
+            if not k.startswith("store.") and k not in ("padding.seed", "normals.method", "ground.keep_points")}
 
 
 def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
@@ -182,7 +199,8 @@ def model_input_differences(old: dict, new: dict) -> dict[str, tuple]:
     voxel, ground removal, normals and P_max (``padding.max_points``). Not compared: the store's
     layout (``store.*``: chunking and codec change no value), the seed of the subsample above
     P_max (another draw of the same points), ``normals.method`` (the same normals, found faster),
-    and the parameters of a step that is off on either side (then only its switch,
+    ``ground.keep_points`` (the removed ground, kept beside the points for the refinement), and
+    the parameters of a step that is off on either side (then only its switch,
     ``correction.kitti_vertical_angle`` or ``ground.enabled``, counts).
 
     Args:

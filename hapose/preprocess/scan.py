@@ -14,10 +14,11 @@ from hapose.preprocess.steps import (
     crop_range,
     estimate_normals,
     fit_ground_plane,
+    ground_seed,
     pad_points,
     plausible_rows,
-    remove_plane,
     scan_seed,
+    split_plane,
     voxel_downsample,
 )
 
@@ -33,6 +34,10 @@ class ScanResult:
             ``num_points``.
         num_points: valid rows.
         ground_plane: ``(4,)`` the removed plane, NaN when none was accepted.
+        ground_points: ``(ground.keep_points, 7)`` float32, the removed ground points with
+            normals of their own (same channels, zero rows after ``ground_num_points``), or
+            ``None`` when the config keeps none.
+        ground_num_points: valid rows of ``ground_points``.
         seconds: wall time of each step (:data:`STEPS`).
         counts: points left after each stage: ``read``, ``finite`` (no NaN, inf or absurd value:
             :func:`~hapose.preprocess.steps.plausible_rows`; counted only for a scan that falls short),
@@ -43,6 +48,8 @@ class ScanResult:
     points: np.ndarray
     num_points: int
     ground_plane: np.ndarray
+    ground_points: np.ndarray | None = None
+    ground_num_points: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -119,10 +126,16 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
             max_candidates=g.max_candidates,
             seed=ransac_seed,
         )
-        pts = remove_plane(pts, plane, g.distance_threshold)
+        pts, ground = split_plane(pts, plane, g.distance_threshold)
     counts["ground"] = len(pts)
     lap("ground")
-    pts = estimate_normals(pts, config.normals.radius, config.normals.max_nn, config.normals.method)
+    normals = config.normals
+    pts = estimate_normals(pts, normals.radius, normals.max_nn, normals.method)
+    ground_rows, ground_count = None, 0
+    if config.ground.enabled and config.ground.keep_points:
+        # the ground's normals among the ground alone, as the points' among the points
+        on_plane = estimate_normals(ground, normals.radius, normals.max_nn, normals.method)
+        ground_rows, ground_count = pad_points(on_plane, config.ground.keep_points, ground_seed(seed))
     lap("normals")
     padded, count = pad_points(pts, config.padding.max_points, seed)
     lap("padding")
@@ -132,6 +145,8 @@ def preprocess_scan(raw: np.ndarray, frame_id: int, config: PreprocessConfig) ->
         points=padded,
         num_points=count,
         ground_plane=np.full(4, np.nan) if plane is None else plane,
+        ground_points=ground_rows,
+        ground_num_points=ground_count,
         seconds=seconds,
         counts=counts,
     )

@@ -18,6 +18,11 @@ def scan_seed(frame_id: int, seed: int = 0) -> np.random.SeedSequence:
     return np.random.SeedSequence([int(seed), int(frame_id)])
 
 
+def ground_seed(seed: np.random.SeedSequence) -> np.random.SeedSequence:
+    """The seed of a scan's ground subsample, drawn apart from its points' (:func:`scan_seed`)."""
+    return np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, 1))
+
+
 PLAUSIBLE_RANGE = 10_000.0
 """Metres: a point farther than that is no LiDAR return but a damaged value (and would overflow
 the voxel grid's indices)."""
@@ -160,20 +165,31 @@ def fit_ground_plane(
     return plane
 
 
-def remove_plane(points: np.ndarray, plane: np.ndarray | None, distance_threshold: float) -> np.ndarray:
-    """Drop the points within ``distance_threshold`` of ``plane`` (``None`` keeps all).
+def split_plane(
+    points: np.ndarray, plane: np.ndarray | None, distance_threshold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split the points into those farther than ``distance_threshold`` from ``plane`` and those on
+    it (``None``: all kept, none on it).
 
     Args:
         points: ``(N, C)``, columns 0-2 x y z.
         plane: ``(4,)`` unit-normal plane coefficients.
 
     Returns:
-        ``(M, C)`` the kept rows in order.
+        ``(kept (M, C), on the plane (N - M, C))``, each in the points' order.
     """
     if plane is None:
+        return points, points[:0]
+    on = np.abs(points[:, :3].astype(np.float64) @ plane[:3] + plane[3]) < distance_threshold
+    return points[~on], points[on]
+
+
+def remove_plane(points: np.ndarray, plane: np.ndarray | None, distance_threshold: float) -> np.ndarray:
+    """Drop the points within ``distance_threshold`` of ``plane`` (``None`` keeps all): the kept
+    rows of :func:`split_plane`, in order (``points`` itself when ``plane`` is ``None``)."""
+    if plane is None:
         return points
-    dist = np.abs(points[:, :3].astype(np.float64) @ plane[:3] + plane[3])
-    return points[dist >= distance_threshold]
+    return split_plane(points, plane, distance_threshold)[0]
 
 
 NORMALS_METHODS = ("open3d", "open3d-zorder")

@@ -23,6 +23,7 @@ from hapose.store.location import (
 )
 from hapose.store.schema import (
     FORMAT_NAME,
+    GROUND_ARRAYS,
     META_ARRAYS,
     PER_SCAN_ARRAYS,
     READ_SCHEMAS,
@@ -104,7 +105,13 @@ class StoredSequence:
     @property
     def _fingerprinted(self) -> tuple[str, ...]:
         """The arrays its content fingerprint covers: what a read needs."""
-        return (read_hashes(self.schema_version), *META_ARRAYS)
+        return (read_hashes(self.schema_version), *META_ARRAYS, *(("ground_digests",) if self.has_ground else ()))
+
+    @property
+    def has_ground(self) -> bool:
+        """Whether the sequence keeps its removed ground points (:meth:`ground`): schema 3, written
+        with ``ground.keep_points`` above 0."""
+        return self.schema_version >= 3 and int(self.group.attrs.get("max_ground_points", 0)) > 0
 
     @property
     def num_scans(self) -> int:
@@ -322,6 +329,51 @@ class StoredSequence:
                 ) from None
             raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
 
+    @functools.cached_property
+    def _ground_counts(self) -> np.ndarray:
+        return self._read_array("ground_num_points")
+
+    def ground(self, index: int, *, check: bool = True, advise_check: bool = True) -> np.ndarray:
+        """The removed ground points of scan ``index`` with their normals, ``(n, C)`` float32 (the
+        channels of :meth:`scan`), checked against the scan's ground digest; ``(0, C)`` for a
+        sequence that keeps no ground (:attr:`has_ground`).
+
+        Raises:
+            DamagedScanError: the ground's chunk is missing, cannot be decoded or does not match
+                its digest (one line naming the chunk, and what to do).
+        """
+        index = int(index)
+        if not 0 <= index < self.num_scans:
+            raise IndexError(f"scan {index} is outside sequence {self.name} of {self.num_scans} scans")
+        if not self.has_ground:
+            return np.zeros((0, len(self.group.attrs["channels"])), dtype=np.float32)
+        try:
+            row = np.asarray(self.group["ground_points"][index])
+        except Exception as exc:  # zarr's codecs raise several types for damaged bytes
+            if isinstance(exc, OSError) or _is_transport_error(exc):
+                raise StoreError(f"{self.location}: the ground of scan {index} of sequence {self.name} cannot be "
+                                 f"read ({_reason(exc)})") from None
+            raise self._damaged_ground(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
+        count = int(self._ground_counts[index])
+        if check and scan_digest(row, count).tobytes() != self._content["ground_digests"][index].tobytes():
+            raise self._damaged_ground(index, "does not match its digest", "", advise_check)
+        return row[:count]
+
+    def _damaged_ground(self, index: int, what: str, detail: str, check: bool) -> DamagedScanError:
+        shard = self._chunk_key("ground_points", index)
+        cause = f"chunk {shard} is damaged{detail}"
+        if what.startswith("does not match"):
+            for key in (shard, self._chunk_key("ground_num_points", index), self._chunk_key("ground_digests", index)):
+                if not self._exists(key):
+                    what, cause = "is missing", f"chunk file {key} does not exist"
+                    break
+        frame = self._frame(index)
+        return DamagedScanError(
+            f"{self.location}: the ground of scan {index} (frame {frame}) of sequence {self.name} {what} ({cause}); "
+            f"{self.advice(check)}",
+            sequence=self.name, index=index, frame=frame, chunk=shard,
+        )
+
     def scan(self, index: int, *, check: bool = True) -> np.ndarray:
         """The valid rows of scan ``index``, ``(num_points, C)`` float32.
 
@@ -522,6 +574,8 @@ class PoseStore:
         expected = (*per_scan_arrays(self.schema_version), "shard_done", "timestamps", "frame_ids", "T_cam0_velo")
         if seq.entry.get("has_gt"):
             expected += ("poses", "relative_poses")
+        if seq.has_ground:
+            expected += GROUND_ARRAYS
         for arr in expected:
             try:
                 seq.group[arr]
@@ -582,7 +636,7 @@ class PoseStore:
                 s = self.sequence(name, require_complete=False)
                 self.check_arrays(s)
                 raw = stored = 0
-                for arr_name in PER_SCAN_ARRAYS + META_ARRAYS:
+                for arr_name in PER_SCAN_ARRAYS + META_ARRAYS + GROUND_ARRAYS:
                     if arr_name in s.group:
                         arr = s.group[arr_name]
                         raw += arr.nbytes
@@ -610,6 +664,8 @@ class PoseStore:
                     "assumed": s.entry.get("assumed", {}),
                     "has_gt": s.has_gt,
                     "mean_points": float(nvalid[ok].mean()) if ok.any() else 0.0,
+                    "max_ground_points": int(s.group.attrs.get("max_ground_points", 0)) if s.has_ground else 0,
+                    "mean_ground_points": float(s._ground_counts[ok].mean()) if s.has_ground and ok.any() else 0.0,
                     "bytes_uncompressed": int(raw),
                     "bytes_stored": int(stored) if sizes is not None else None,
                 }
@@ -628,8 +684,8 @@ class PoseStore:
 
     def verify(self, progress=None) -> dict[str, int]:
         """Read every chunk of every sequence and check it against the recorded checksums (sha256)
-        and, in a schema-2 store, digests (xxh3_64): both, so that a scan that matches only one is
-        named with the one it does not match.
+        and, from schema 2, digests (xxh3_64): both, so that a scan that matches only one is
+        named with the one it does not match; a kept ground (schema 3) against its digests.
 
         Args:
             progress: optional callable ``progress(n)`` called after each scan read.
@@ -662,6 +718,7 @@ class PoseStore:
                 for i in range(start, min(start + S, s.num_scans)):
                     row = block[i - start] if block is not None else s.read_row(i, advise_check=False)
                     s.check_scan(i, row, advise_check=False, checks=s.scan_checks)
+                    s.ground(i, advise_check=False)
                     if progress is not None:
                         progress(1)
             checked[name] = s.num_scans

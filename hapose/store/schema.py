@@ -1,4 +1,4 @@
-"""The hapose store schema (zarr v3), version 2. ``docs/store.md`` documents it for readers
+"""The hapose store schema (zarr v3), version 3. ``docs/store.md`` documents it for readers
 that do not use hapose.
 
 Layout::
@@ -11,6 +11,10 @@ Layout::
         ground_plane    (F, 4)        float32  removed plane a b c d, NaN where none
         checksums       (F, 32)       uint8    sha256 of points[i] bytes + num_points[i]
         digests         (F, 8)        uint8    xxh3_64 of the same bytes (schema 2; absent in 1)
+        ground_points   (F, G_max, C) float32  the removed ground, for the refinement (schema 3,
+                                               where ground.keep_points > 0; chunked as points)
+        ground_num_points (F,)        int32    valid rows of ground_points[i]
+        ground_digests  (F, 8)        uint8    xxh3_64 of ground_points[i] bytes + ground_num_points[i]
         shard_done      (n_shards,)   uint8    1 once shard k is fully written
         poses           (F, 4, 4)     float64  GT T_velo0_veloi (absent without GT)
         relative_poses  (F-1, 4, 4)   float64  GT T_veloi_velo(i+1) (absent without GT)
@@ -18,7 +22,9 @@ Layout::
         frame_ids       (F,)          int64    frame numbers of the source scans
         T_cam0_velo     (4, 4)        float64  LiDAR -> camera 0 extrinsic
 
-Schema 1 (hapose before the ``digests`` array) is the same without ``digests``; its content
+Schema 3 is schema 2 with the optional ``ground_*`` arrays, whose digests its content fingerprint
+covers too (so a hapose that reads schema 2 would find the fingerprint changed). Schema 1 (hapose
+before the ``digests`` array) is the same without ``digests``; its content
 fingerprint covers the checksums and the metadata arrays, schema 2's the digests and the metadata
 arrays, its checksums recorded under a fingerprint of their own. hapose reads both, checks a scan
 read against its digest where the store has one (an order of magnitude cheaper than sha256, which
@@ -35,13 +41,21 @@ import numpy as np
 import xxhash
 
 #: The schema a new store is written in.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: The schemas this hapose reads (and extends: a store is written on in its own schema).
-READ_SCHEMAS = (1, 2)
+READ_SCHEMAS = (1, 2, 3)
 FORMAT_NAME = "hapose-store"
 
 PER_SCAN_ARRAYS = ("points", "num_points", "scan_ok", "ground_plane", "checksums", "digests")
 META_ARRAYS = ("poses", "relative_poses", "timestamps", "frame_ids", "T_cam0_velo")
+#: The removed ground kept for the refinement (schema 3, where the config keeps it).
+GROUND_ARRAYS = ("ground_points", "ground_num_points", "ground_digests")
+
+
+def keeps_ground(schema_version: int, config) -> bool:
+    """Whether a sequence written in ``schema_version`` with preprocessing ``config`` holds the
+    :data:`GROUND_ARRAYS` (schema 3, ground removal on, ``ground.keep_points`` above 0)."""
+    return schema_version >= 3 and config.ground.enabled and config.ground.keep_points > 0
 
 
 def per_scan_arrays(schema_version: int) -> tuple[str, ...]:
@@ -97,11 +111,14 @@ def content_fingerprint(scan_hashes: np.ndarray, meta: dict[str, np.ndarray], *,
     Args:
         scan_hashes: schema 2: ``(F, 8)`` uint8 per-scan xxh3_64 digests; schema 1: ``(F, 32)``
             uint8 sha256 checksums (the fingerprint an older hapose recorded).
-        meta: the arrays of :data:`META_ARRAYS` that exist, by name.
+        meta: the arrays of :data:`META_ARRAYS` that exist, by name, and in schema 3 the
+            ``ground_digests`` where the sequence keeps its ground.
         schema_version: the store's.
     """
     data = np.ascontiguousarray(scan_hashes, dtype=np.uint8).tobytes()
     h = hashlib.sha256(b"digests" + data) if schema_version >= 2 else hashlib.sha256(data)
+    if schema_version >= 3 and "ground_digests" in meta:
+        h.update(b"ground_digests" + np.ascontiguousarray(meta["ground_digests"], dtype=np.uint8).tobytes())
     for name in META_ARRAYS:
         if name in meta:
             arr = np.asarray(meta[name])

@@ -44,6 +44,7 @@ from hapose.store.schema import (
     SCHEMA_VERSION,
     checksums_fingerprint,
     content_fingerprint,
+    keeps_ground,
     num_shards,
     scan_checksum,
     scan_digest,
@@ -346,10 +347,12 @@ class StoreWriter:
         # would make 'rebuild it with ... --overwrite' of one damaged sequence delete all the others.
         self.schema_version = version
         if version < SCHEMA_VERSION:
+            lacks = ("per-scan digests: its scans are checked with sha256 on read, slower for large "
+                     "padding.max_points, and it keeps no ground for --refine icp") if version < 2 else (
+                     "the ground points that --refine icp registers")
             logger.warning(
-                "%s has store schema %d (an older hapose's, without per-scan digests): it is written on in "
-                "schema %d, whose scans are checked with sha256 on read (slower for large padding.max_points); "
-                "preprocess into a new store for schema %d", self.location, version, version, SCHEMA_VERSION,
+                "%s has store schema %d (an older hapose's, without %s): it is written on in schema %d; "
+                "preprocess into a new store for schema %d", self.location, version, lacks, version, SCHEMA_VERSION,
             )
         self._remove_partial_files()
 
@@ -460,21 +463,25 @@ class StoreWriter:
             )
         self._drop_consolidated()
         g = self.root.create_group(meta.name, overwrite=True)
+        G = self.config.ground.keep_points if keeps_ground(self.schema_version, self.config) else 0
         g.attrs.update(
-            {"channels": list(CHANNELS), "num_scans": F, "max_points": P, "scans_per_shard": S}
+            {"channels": list(CHANNELS), "num_scans": F, "max_points": P, "scans_per_shard": S,
+             **({"max_ground_points": G} if self.schema_version >= 3 else {})}
         )
         comp = _compressors(self.config)
-        g.create_array(
-            "points",
-            shape=(F, P, C),
-            chunks=(1, P, C),
-            shards=(S, P, C),
-            dtype="float32",
-            compressors=comp,
-            fill_value=0.0,
-            dimension_names=("scan", "point", "channel"),
-        )
-        g["points"].attrs.update({"channels": list(CHANNELS), "frame": "velo_i"})
+        rows = {"points": P, **({"ground_points": G} if G else {})}
+        for array, n in rows.items():
+            g.create_array(
+                array,
+                shape=(F, n, C),
+                chunks=(1, n, C),
+                shards=(S, n, C),
+                dtype="float32",
+                compressors=comp,
+                fill_value=0.0,
+                dimension_names=("scan", "point", "channel"),
+            )
+            g[array].attrs.update({"channels": list(CHANNELS), "frame": "velo_i"})
         per_scan = {
             "num_points": ("int32", (), 0),
             "scan_ok": ("bool", (), False),
@@ -483,6 +490,9 @@ class StoreWriter:
         }
         if self.schema_version >= 2:
             per_scan["digests"] = ("uint8", (8,), 0)
+        if G:
+            per_scan["ground_num_points"] = ("int32", (), 0)
+            per_scan["ground_digests"] = ("uint8", (8,), 0)
         for name, (dtype, tail, fill) in per_scan.items():
             g.create_array(
                 name, shape=(F, *tail), chunks=(S, *tail), dtype=dtype, compressors=comp, fill_value=fill
@@ -516,7 +526,7 @@ class StoreWriter:
             # that shard whole, so they are litter that would make equal stores differ on disk.
             for leftover in (path / name).rglob("*.partial"):
                 leftover.unlink(missing_ok=True)
-        meta = {k: np.asarray(g[k][:]) for k in META_ARRAYS if k in g}
+        meta = {k: np.asarray(g[k][:]) for k in (*META_ARRAYS, "ground_digests") if k in g}
         checksums = np.asarray(g["checksums"][:])
         if self.schema_version >= 2:
             fp = content_fingerprint(np.asarray(g["digests"][:]), meta, schema_version=self.schema_version)
@@ -579,6 +589,7 @@ def write_shard(
         return 0
     # the store's schema, not the array's presence: a schema-2 store missing its digests array fails here
     with_digests = root.attrs["hapose"]["schema_version"] >= 2
+    G = int(g.attrs.get("max_ground_points", 0))  # likewise: the sequence's layout, not what is there
     P, C = g["points"].shape[1:]
     points = np.zeros((stop - start, P, C), dtype=np.float32)
     counts = np.zeros(stop - start, dtype=np.int32)
@@ -600,5 +611,18 @@ def write_shard(
     if with_digests:
         # chunked like checksums, one chunk a shard: written whole by this task alone
         g["digests"][start:stop] = np.stack([scan_digest(points[j], counts[j]) for j in range(stop - start)])
+    if G:
+        ground = np.zeros((stop - start, G, C), dtype=np.float32)
+        ground_counts = np.zeros(stop - start, dtype=np.int32)
+        for j, r in enumerate(results):
+            if r is not None:
+                if r.ground_points is None or r.ground_points.shape != (G, C):
+                    raise StoreError(f"shard {shard} of sequence {name}: scan {start + j} has no ground rows "
+                                     f"of shape ({G}, {C}) for the store's ground.keep_points")
+                ground[j], ground_counts[j] = r.ground_points, r.ground_num_points
+        g["ground_points"][start:stop] = ground
+        g["ground_num_points"][start:stop] = ground_counts
+        g["ground_digests"][start:stop] = np.stack(
+            [scan_digest(ground[j], ground_counts[j]) for j in range(stop - start)])
     g["shard_done"][shard] = 1
     return stop - start

@@ -95,7 +95,7 @@ def test_the_resumed_s3_store_equals_the_local_store_byte_for_byte(s3_store, s3_
 def test_inspect_verify_an_s3_store(s3_store, s3_server):
     r = invoke(*inspect_args(s3_store), *s3_server.cli_options)
     assert r.exit_code == 0, r.output
-    assert r.stdout.startswith(f"store     {s3_store} (schema 2, hapose ")
+    assert r.stdout.startswith(f"store     {s3_store} (schema 3, hapose ")
     assert "\n07            10        0 " in r.stdout
     assert r.stdout.endswith("verified: 10 scans of 1 sequences match their checksums and fingerprints\n")
 

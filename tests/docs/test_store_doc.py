@@ -21,7 +21,8 @@ def _example() -> str:
 
 
 def _store(tmp_path: Path) -> Path:
-    cfg = PreprocessConfig.model_validate({"padding": {"max_points": 8}, "store": {"scans_per_shard": 2}})
+    cfg = PreprocessConfig.model_validate(
+        {"padding": {"max_points": 8}, "ground": {"keep_points": 4}, "store": {"scans_per_shard": 2}})
     poses = np.tile(np.eye(4), (3, 1, 1))
     poses[:, 0, 3] = [0.0, 0.86, 1.72]
     meta = SequenceMeta(name="07", frame_ids=np.arange(3), timestamps=np.arange(3) * 0.1,
@@ -32,7 +33,9 @@ def _store(tmp_path: Path) -> Path:
         start, stop = shard_bounds(k, 3, 2)
         results = [
             ScanResult(points=np.pad(rng.normal(size=(5, 7)).astype(np.float32), ((0, 3), (0, 0))),
-                       num_points=5, ground_plane=np.zeros(4))
+                       num_points=5, ground_plane=np.zeros(4),
+                       ground_points=np.pad(rng.normal(size=(3, 7)).astype(np.float32), ((0, 1), (0, 0))),
+                       ground_num_points=3)
             for _ in range(start, stop)
         ]
         write_shard(str(tmp_path / "store.zarr"), "07", k, 2, 3, results)
@@ -47,6 +50,7 @@ def test_reading_example_runs(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "07 (3, 8, 7) ['x', 'y', 'z', 'nx', 'ny', 'nz', 'reflectance'] first scan: (5, 3)" in out
     assert "GT travel over the first frame: 0.86 m" in out
+    assert "  ground kept for ICP: (3, 7)" in out
 
 
 def test_documented_checksum_recipe_matches(tmp_path):

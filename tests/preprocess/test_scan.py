@@ -65,10 +65,13 @@ def test_presets_load_and_unknown_keys_fail(tmp_path):
 
 
 def test_config_defaults_are_the_paper_preset():
-    # but for normals.method: the default is the method stores hold that were written before it
+    # but for normals.method and ground.keep_points: the defaults are what stores hold that were
+    # written before those fields
     paper = load_preprocess_config("paper")
     assert paper.normals.method == "open3d-zorder" and PreprocessConfig().normals.method == "open3d"
-    assert PreprocessConfig.model_validate({"normals": {"method": "open3d-zorder"}}) == paper
+    assert paper.ground.keep_points == 16384 and PreprocessConfig().ground.keep_points == 0
+    assert PreprocessConfig.model_validate(
+        {"normals": {"method": "open3d-zorder"}, "ground": {"keep_points": 16384}}) == paper
 
 
 def test_min_points_default_floor_and_presets(tmp_path):

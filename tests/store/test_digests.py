@@ -118,8 +118,9 @@ def test_digests_are_written_beside_the_checksums_and_fingerprinted(tmp_path):
     store = tmp_path / "s.zarr"
     rows = write(store)
     root = zarr.open_group(str(store), mode="r")
-    assert root.attrs["hapose"]["schema_version"] == 2
+    assert root.attrs["hapose"]["schema_version"] == 3  # schema 2's digests; no ground kept (keep_points 0)
     g = root["00"]
+    assert not any(a in g for a in ("ground_points", "ground_num_points", "ground_digests"))
     assert (g["digests"].shape, g["digests"].dtype, g["digests"].chunks) == ((F, 8), np.uint8, (S, 8))
     assert g["checksums"].chunks == (S, 32)
     import xxhash
@@ -286,9 +287,9 @@ def test_a_schema_1_store_is_written_on_in_schema_1(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="hapose.store.writer"):
         rows = write(store, name="00")  # resumed by this hapose
     assert caplog.messages == [
-        f"{store} has store schema 1 (an older hapose's, without per-scan digests): it is written on in schema 1, "
-        "whose scans are checked with sha256 on read (slower for large padding.max_points); preprocess into a new "
-        "store for schema 2"
+        f"{store} has store schema 1 (an older hapose's, without per-scan digests: its scans are checked with "
+        "sha256 on read, slower for large padding.max_points, and it keeps no ground for --refine icp): it is "
+        "written on in schema 1; preprocess into a new store for schema 3"
     ]
     write(store, name="01", seed=1)  # a sequence added
     write(store, name="00", overwrite=True)  # one sequence rebuilt, as the damage lines advise: the other kept
@@ -300,7 +301,7 @@ def test_a_schema_1_store_is_written_on_in_schema_1(tmp_path, caplog):
     np.testing.assert_array_equal(ps.sequence("00").scan(5), rows[5][:10])
     # a store of another config is replaced whole, in this hapose's schema
     StoreWriter(store, PreprocessConfig.model_validate({"padding": {"max_points": 32}}), overwrite=True).close()
-    assert zarr.open_group(str(store), mode="r").attrs["hapose"]["schema_version"] == 2
+    assert zarr.open_group(str(store), mode="r").attrs["hapose"]["schema_version"] == 3
 
 
 def test_a_schema_1_store_publishes_as_schema_1(tmp_path):

@@ -123,10 +123,10 @@ def test_a_store_of_a_newer_schema_is_one_line_naming_both_versions(two_sequence
     (newer / "zarr.json").write_text(json.dumps(meta))
     with pytest.raises(StoreError) as e:
         PoseStore(newer)
-    assert SCHEMA_VERSION == 2
+    assert SCHEMA_VERSION == 3
     assert str(e.value) == (
-        f"{newer} was written by hapose 9.0.0 with store schema 3; this hapose {hapose.__version__} reads schemas "
-        "1 and 2: upgrade hapose to read it"
+        f"{newer} was written by hapose 9.0.0 with store schema 4; this hapose {hapose.__version__} reads schemas "
+        "1, 2 and 3: upgrade hapose to read it"
     )
     r = invoke("publish", newer, tmp_path / "out.zip")
     assert (r.exit_code, r.stderr) == (2, f"error: {e.value}\n")
