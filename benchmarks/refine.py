@@ -73,10 +73,12 @@ class Runner:
         starts, outs = predict_windows(self.model, scans, self.window, self.window - 1)
         return stitch_chain(len(idx), starts, outs), time.perf_counter() - t
 
-    def refine(self, seq, idx, init, seed):
+    def refine(self, seq, channels, idx, init, seed):
+        from hapose.pipelines.predict import stored_rows
         from hapose.registration.refine import RefineConfig, refine_trajectory
 
-        res = refine_trajectory(lambda k: seq.scan(int(idx[k]))[:, :6], len(idx), init, RefineConfig(), seed=seed)
+        # what hapose predict --refine icp registers: the scans and the ground the store keeps
+        res = refine_trajectory(stored_rows(seq, channels, idx), len(idx), init, RefineConfig(), seed=seed)
         return res.poses_velo, res.seconds, res.summary()
 
     @staticmethod
@@ -158,7 +160,7 @@ def main() -> None:
                 for m, init, seed in (("refine/identity", np.tile(np.eye(4), (len(idx), 1, 1)), "poses"),
                                       ("refine/const-vel", None, "constant-velocity"),
                                       ("refine/network", est["network"], "poses")):
-                    est[m], out[m], _ = run.refine(seq, idx, init, seed)
+                    est[m], out[m], _ = run.refine(seq, pstore.channels, idx, init, seed)
                 out["refine/network"] += out["network"]  # the method's cost: the network, then ICP
                 methods = ["kiss-icp", "multiway-0.5"] + (
                     ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
@@ -185,13 +187,14 @@ def main() -> None:
     drift = []
     if "long" in data:
         root, store, names = data["long"]
-        seq = PoseStore(store).sequence("00")
+        long_store = PoseStore(store)
+        seq = long_store.sequence("00")
         raw = open_kitti(root, ["00"])[0]
         idx = np.arange(seq.num_scans)
         gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
         tiles = int(np.ceil((len(idx) - 1) / (run.window - 1)))
         net, t_net = run.network(store, "00", idx)
-        ref, t_ref, summ = run.refine(seq, idx, net, "poses")
+        ref, t_ref, summ = run.refine(seq, long_store.channels, idx, net, "poses")
         kiss, t_kiss = run.baseline("kiss-icp", raw, idx, False)
         methods = (("network", net, t_net), ("refine/network", ref, t_net + t_ref), ("kiss-icp", kiss, t_kiss))
         for m, est, sec in methods:
@@ -205,7 +208,7 @@ def main() -> None:
           "| s / window |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['data']} | {r['stride']} | {r['method']} | {r['windows']} | {r['ape_t_m']:.3f} | "
+        print(f"| {r['data']} | {r['stride']} | {r['method']} | {r['windows']} | {r['ape_t_m']:.4f} | "
               f"{r['ape_r_rad']:.4f} | {r['worst_t_m']:.3f} | {r['straight_worse_than_identity']} of "
               f"{r['straight_windows']} | {r['seconds_per_window']:.3f} |")
     if drift:
