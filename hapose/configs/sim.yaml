@@ -1,5 +1,6 @@
-# The fast preset for simulated drives (hapose simulate): the same steps without KITTI's
-# vertical-angle correction, which simulated scans do not need (their beams are exact).
+# The fast preset without KITTI's vertical-angle correction, for drives in the KITTI layout that
+# are not KITTI's own recordings. Drives hapose simulate wrote need it no more: they are left
+# uncorrected under any preset (docs/simulate.md), so fast stores them with the same points.
 preprocess:
   crop:
     min_range: 2.5

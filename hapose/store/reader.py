@@ -260,21 +260,24 @@ class StoredSequence:
         return f"{self.name}/{array}/{arr.metadata.encode_chunk_key((index // S,) + (0,) * (arr.ndim - 1))}"
 
     def _damaged(self, index: int, what: str, detail: str = "", check: bool = True,
-                 cause: str | None = None, checks: tuple[str, ...] = ()) -> DamagedScanError:
-        """The error of a scan that does not read back: names the store, the sequence, the frame,
-        the chunk file, and what to do (``checks``: the per-scan arrays it was compared with)."""
-        shard = self._chunk_key("points", index)
+                 cause: str | None = None, checks: tuple[str, ...] = (), *, ground: bool = False) -> DamagedScanError:
+        """The error of a scan (``ground``: its kept ground) that does not read back: names the
+        store, the sequence, the frame, the chunk file, and what to do (``checks``: the per-scan
+        arrays it was compared with)."""
+        rows, count = ("ground_points", "ground_num_points") if ground else ("points", "num_points")
+        shard = self._chunk_key(rows, index)
         cause = cause or f"chunk {shard} is damaged{detail}"
         if what.startswith("does not match"):
             # Zarr reads a missing chunk file as zeros: tell a deleted file from changed bytes.
             hashes = [self._chunk_key(k, index) for k in checks]
-            for key in (shard, self._chunk_key("num_points", index), *hashes):
+            for key in (shard, self._chunk_key(count, index), *hashes):
                 if not self._exists(key):
                     what, cause = "is missing", f"chunk file {key} does not exist"
                     break
         frame = self._frame(index)
+        subject = f"the ground of scan {index}" if ground else f"scan {index}"
         return DamagedScanError(
-            f"{self.location}: scan {index} (frame {frame}) of sequence {self.name} {what} ({cause}); "
+            f"{self.location}: {subject} (frame {frame}) of sequence {self.name} {what} ({cause}); "
             f"{self.advice(check)}",
             sequence=self.name, index=index, frame=frame, chunk=shard,
         )
@@ -353,26 +356,12 @@ class StoredSequence:
             if isinstance(exc, OSError) or _is_transport_error(exc):
                 raise StoreError(f"{self.location}: the ground of scan {index} of sequence {self.name} cannot be "
                                  f"read ({_reason(exc)})") from None
-            raise self._damaged_ground(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
+            raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check, ground=True) from None
         count = int(self._ground_counts[index])
         if check and scan_digest(row, count).tobytes() != self._content["ground_digests"][index].tobytes():
-            raise self._damaged_ground(index, "does not match its digest", "", advise_check)
+            raise self._damaged(index, "does not match its digest", check=advise_check, checks=("ground_digests",),
+                                ground=True)
         return row[:count]
-
-    def _damaged_ground(self, index: int, what: str, detail: str, check: bool) -> DamagedScanError:
-        shard = self._chunk_key("ground_points", index)
-        cause = f"chunk {shard} is damaged{detail}"
-        if what.startswith("does not match"):
-            for key in (shard, self._chunk_key("ground_num_points", index), self._chunk_key("ground_digests", index)):
-                if not self._exists(key):
-                    what, cause = "is missing", f"chunk file {key} does not exist"
-                    break
-        frame = self._frame(index)
-        return DamagedScanError(
-            f"{self.location}: the ground of scan {index} (frame {frame}) of sequence {self.name} {what} ({cause}); "
-            f"{self.advice(check)}",
-            sequence=self.name, index=index, frame=frame, chunk=shard,
-        )
 
     def scan(self, index: int, *, check: bool = True) -> np.ndarray:
         """The valid rows of scan ``index``, ``(num_points, C)`` float32.
