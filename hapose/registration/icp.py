@@ -88,6 +88,7 @@ def register_pair(
     min_fitness: float,
     max_correction: tuple[float, float],
     min_correspondences: int = 1,
+    tolerance: float = 1e-6,
 ) -> PairResult:
     """Point-to-plane ICP of ``source`` (scan j) onto ``target`` (scan i) from ``init_T_i_j``.
 
@@ -99,6 +100,7 @@ def register_pair(
         max_iterations: ICP iterations at most.
         min_fitness: below this share of matched points the result is not accepted.
         min_correspondences: nor below this number of them (a scan of a few points matches whole).
+        tolerance: ICP stops once an iteration changes its fitness and RMSE by less than this share.
         max_correction: ``(m, rad)``: a result further than this from the guess is not accepted
             (ICP slid along a corridor or locked onto another structure).
 
@@ -112,7 +114,7 @@ def register_pair(
     init = np.asarray(init_T_i_j, dtype=np.float64)
     res = reg.registration_icp(
         source, target, max_distance, init, reg.TransformationEstimationPointToPlane(),
-        reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=max_iterations),
+        reg.ICPConvergenceCriteria(relative_fitness=tolerance, relative_rmse=tolerance, max_iteration=max_iterations),
     )
     # projected onto SE(3): Open3D's rotation is off orthonormal by up to 2e-5 (geometry.nearest_rigid)
     T = nearest_rigid(res.transformation)

@@ -7,7 +7,7 @@ identity), refinement
 1. registers every consecutive pair ``(i, i + 1)`` with point-to-plane ICP, seeded by the
    initial trajectory's relative pose (``seed="poses"``), or sequentially by the previous
    refined step (``seed="constant-velocity"``);
-2. registers the pairs further apart (``offsets``: by default 2, 3, 5 and 10 scans apart),
+2. registers the pairs further apart (``offsets``: by default 2, 4 and 10 scans apart),
    seeded by composing the refined consecutive steps between them, which are closer than any
    initial guess; they are what holds a long drive's drift down, as a local map does for
    scan-to-map odometry;
@@ -49,7 +49,7 @@ class RefineConfig(StrictModel):
 
     method: Literal["icp"] = "icp"
     offsets: tuple[int, ...] = Field(
-        (1, 2, 3, 5, 10), min_length=1,
+        (1, 2, 4, 10), min_length=1,
         description="pairs (i, i + d) registered, for each d; 1 must be among them (the longer ones hold drift down)",
     )
     max_distance: float = Field(
@@ -59,6 +59,9 @@ class RefineConfig(StrictModel):
         0.5, gt=0, description="the same for the pairs further apart, which start from the refined steps"
     )
     max_iterations: int = Field(30, ge=1, description="ICP iterations per pair at most")
+    tolerance: float = Field(
+        1e-4, gt=0, description="ICP stops once an iteration changes fitness and RMSE by less than this share"
+    )
     min_fitness: float = Field(0.3, ge=0, le=1, description="share of matched points below which a pair is dropped")
     min_correspondences: int = Field(
         100, ge=1, description="matched points below which a pair is dropped, whatever their share (a near-empty scan)"
@@ -179,7 +182,7 @@ def refine_trajectory(
         raise ValueError(f"seed {seed!r}: expected poses or constant-velocity")
     threads = config.threads or os.cpu_count() or 1
     kw = dict(max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
-              min_correspondences=config.min_correspondences,
+              min_correspondences=config.min_correspondences, tolerance=config.tolerance,
               max_correction=(config.max_correction_m, config.max_correction_rad))
     clouds = _Clouds(load_scan)
     steps: list[PairResult] = []

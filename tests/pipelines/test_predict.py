@@ -99,7 +99,7 @@ def test_refine_icp_brings_a_poor_network_to_the_scans(sample_store, tiny_checkp
     run = json.loads((tmp_path / "icp" / "run.json").read_text())
     assert run["parameters"]["refine"] == RefineConfig().model_dump(mode="json")
     info = run["sequences"]["07"]
-    assert info["refine"]["pairs"] == 29 and info["refine"]["pairs_accepted"] == 29  # offsets 1, 2, 3, 5
+    assert info["refine"]["pairs"] == 23 and info["refine"]["pairs_accepted"] == 23  # offsets 1, 2, 4
     assert info["refine"]["ground"] is True  # the default preset keeps it
     assert info["refine_seconds_per_window"] > 0
     assert info["seconds_per_window"] > info["refine_seconds_per_window"]

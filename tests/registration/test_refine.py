@@ -119,18 +119,20 @@ def test_refinement_recovers_a_window_from_a_perturbed_start(window, seed):
     assert r_err < 0.002, r_err
     np.testing.assert_array_equal(res.poses_velo[0], np.eye(4))
     s = res.summary()
-    # the default offsets 1, 2, 3, 5 (and 10, which a window of 10 scans does not reach)
-    assert s["pairs"] == 9 + 8 + 7 + 5 and s["pairs_accepted"] == 29 and s["pairs_dropped"] == []
+    # the default offsets 1, 2, 4 (and 10, which a window of 10 scans does not reach)
+    assert s["pairs"] == 9 + 8 + 6 and s["pairs_accepted"] == 23 and s["pairs_dropped"] == []
 
 
 def test_refinement_keeps_the_guess_where_icp_fails(window):
     poses, scans = window
     truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
     blank = [s if k != 5 else s[:5] for k, s in enumerate(scans)]  # scan 5 has 5 points left
-    res = refine_trajectory(lambda k: blank[k], len(blank), truth, RefineConfig(threads=1, min_fitness=0.5))
+    res = refine_trajectory(lambda k: blank[k], len(blank), truth,
+                            RefineConfig(threads=1, min_fitness=0.5, offsets=(1, 2, 5)))
     dropped = res.summary()["pairs_dropped"]
-    # every pair with scan 5: (0, 5) matches 4 of its 5 points, above min_fitness, below min_correspondences
-    assert dropped == [[4, 5], [5, 6], [3, 5], [2, 5], [0, 5], [5, 7], [5, 8]]
+    # every pair with scan 5; (0, 5) matches 4 of its 5 points, above min_fitness, below min_correspondences
+    assert dropped == [[4, 5], [5, 6], [3, 5], [0, 5], [5, 7]]
+    assert next(p for p in res.pairs if (p.i, p.j) == (0, 5)).fitness >= 0.5
     # the graph stays connected through the kept guesses (here the truth) and the far pairs
     t_err, r_err = _errors(res.poses_velo, truth)
     assert t_err < 0.05 and r_err < 0.002
