@@ -26,7 +26,7 @@ Schema 3 is schema 2 with the optional ``ground_*`` arrays, whose digests its co
 covers too (so a hapose that reads schema 2 would find the fingerprint changed). Schema 1 (hapose
 before the ``digests`` array) is the same without ``digests``; its content
 fingerprint covers the checksums and the metadata arrays, schema 2's the digests and the metadata
-arrays, its checksums recorded under a fingerprint of their own. hapose reads both, checks a scan
+arrays, its checksums recorded under a fingerprint of their own. hapose reads all three, checks a scan
 read against its digest where the store has one (an order of magnitude cheaper than sha256, which
 cost 7-19% of a window at the ``paper`` preset's 2.24 MB rows:
 experiments/2026-12-17-fast-digests) and against its sha256 otherwise, and checks both in
@@ -109,7 +109,7 @@ def content_fingerprint(scan_hashes: np.ndarray, meta: dict[str, np.ndarray], *,
     only ``verify`` reads; the first read of a sequence then reads as many chunks as in schema 1.
 
     Args:
-        scan_hashes: schema 2: ``(F, 8)`` uint8 per-scan xxh3_64 digests; schema 1: ``(F, 32)``
+        scan_hashes: schemas 2 and 3: ``(F, 8)`` uint8 per-scan xxh3_64 digests; schema 1: ``(F, 32)``
             uint8 sha256 checksums (the fingerprint an older hapose recorded).
         meta: the arrays of :data:`META_ARRAYS` that exist, by name, and in schema 3 the
             ``ground_digests`` where the sequence keeps its ground.
