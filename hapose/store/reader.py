@@ -315,22 +315,24 @@ class StoredSequence:
                    f"{SCAN_CHECKS[bad][1].split()[-1]} in {self._chunk_key(bad, index)} is damaged"),
         )
 
-    def read_row(self, index: int, *, advise_check: bool = True) -> np.ndarray:
-        """The whole padded row ``(P_max, C)`` of scan ``index``, unchecked.
+    def read_row(self, index: int, *, advise_check: bool = True, ground: bool = False) -> np.ndarray:
+        """The whole padded row ``(P_max, C)`` of scan ``index`` (``ground``: of its kept ground,
+        ``(G_max, C)``), unchecked.
 
         Raises:
             DamagedScanError: its chunk cannot be decoded.
             StoreError: its chunk file cannot be read (permissions, network).
         """
         try:
-            return np.asarray(self._points[index])
+            return np.asarray((self.group["ground_points"] if ground else self._points)[index])
         except Exception as exc:  # zarr's codecs raise several types for damaged bytes
             if isinstance(exc, OSError) or _is_transport_error(exc):
                 advice = "" if local_path(self.location) else f"; {remote_advice(self.location)}"
+                subject = f"the ground of scan {index}" if ground else f"scan {index}"
                 raise StoreError(
-                    f"{self.location}: scan {index} of sequence {self.name} cannot be read ({_reason(exc)}){advice}"
+                    f"{self.location}: {subject} of sequence {self.name} cannot be read ({_reason(exc)}){advice}"
                 ) from None
-            raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check) from None
+            raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check, ground=ground) from None
 
     @functools.cached_property
     def _ground_counts(self) -> np.ndarray:
@@ -350,13 +352,7 @@ class StoredSequence:
             raise IndexError(f"scan {index} is outside sequence {self.name} of {self.num_scans} scans")
         if not self.has_ground:
             return np.zeros((0, len(self.group.attrs["channels"])), dtype=np.float32)
-        try:
-            row = np.asarray(self.group["ground_points"][index])
-        except Exception as exc:  # zarr's codecs raise several types for damaged bytes
-            if isinstance(exc, OSError) or _is_transport_error(exc):
-                raise StoreError(f"{self.location}: the ground of scan {index} of sequence {self.name} cannot be "
-                                 f"read ({_reason(exc)})") from None
-            raise self._damaged(index, "cannot be decoded", f": {_reason(exc)}", advise_check, ground=True) from None
+        row = self.read_row(index, advise_check=advise_check, ground=True)
         count = int(self._ground_counts[index])
         if check and scan_digest(row, count).tobytes() != self._content["ground_digests"][index].tobytes():
             raise self._damaged(index, "does not match its digest", check=advise_check, checks=("ground_digests",),
