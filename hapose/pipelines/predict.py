@@ -172,19 +172,23 @@ def read_sampled_scans(
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
+    from hapose.pipelines.loading import loader_batches
+
     loader = DataLoader(
         _ScanReader(location, name, indices, sampler, seed, storage_options), batch_size=64, num_workers=num_workers,
         collate_fn=list,
     )
     rows = []
-    for batch in tqdm(loader, desc=f"read {name}", unit="batch", disable=not progress, leave=False):
-        for item in batch:
-            if isinstance(item, DamagedScanError) and on_damaged is not None:
-                on_damaged(item)
-            elif isinstance(item, HaposeError):
-                raise item
-            else:
-                rows.append(item)
+    with loader_batches(loader) as batches:
+        for batch in tqdm(batches, desc=f"read {name}", total=len(loader), unit="batch", disable=not progress,
+                          leave=False):
+            for item in batch:
+                if isinstance(item, DamagedScanError) and on_damaged is not None:
+                    on_damaged(item)
+                elif isinstance(item, HaposeError):
+                    raise item
+                else:
+                    rows.append(item)
     if not rows:
         raise HaposeError(f"sequence {name} in {location}: none of its {len(indices)} scans could be read")
     return sampler.split(np.stack(rows))

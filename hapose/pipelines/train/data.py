@@ -151,11 +151,14 @@ class WorkerFailure:
 
 def raise_worker_failures(loader):
     """The batches of ``loader``, raising in this process the error a worker carried as a
-    :class:`WorkerFailure`."""
-    for batch in loader:
-        if isinstance(batch, WorkerFailure):
-            raise batch.error
-        yield batch
+    :class:`WorkerFailure`. Its workers stop when this generator ends, raises or is closed."""
+    from hapose.pipelines.loading import loader_batches
+
+    with loader_batches(loader) as batches:
+        for batch in batches:
+            if isinstance(batch, WorkerFailure):
+                raise batch.error
+            yield batch
 
 
 def collate(items: list[dict]) -> dict | WorkerFailure:

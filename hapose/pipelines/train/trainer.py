@@ -137,6 +137,9 @@ class Trainer:
                 raise PeerStoppedError(f"rank {self.ranks.rank}: another rank stopped at step {self.step + 1}") from exc
             raise
         finally:
+            close = getattr(self.loader, "close", None)  # a generator's DataLoader workers stop now
+            if close is not None:
+                close()
             for hook in self.hooks:
                 hook.after_train()
 
