@@ -37,6 +37,15 @@ TR = np.array(
 )
 
 
+def simulated_root(tmp_path_factory, num_frames: int, seed: int) -> Path:
+    """A KITTI root holding one simulated drive, sequence 00 (``hapose simulate``'s output)."""
+    from hapose.datasets.sim import simulate_sequence
+
+    root = tmp_path_factory.mktemp("sim") / "kitti"
+    simulate_sequence(root, "00", num_frames=num_frames, seed=seed)
+    return root
+
+
 def write_kitti_tree(
     root: Path,
     seq: str = "00",

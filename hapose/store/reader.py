@@ -134,6 +134,10 @@ class StoredSequence:
     def _points(self):
         return self.group["points"]
 
+    @functools.cached_property
+    def _ground_points(self):
+        return self.group["ground_points"]
+
     def array(self, name: str) -> np.ndarray:
         """A whole small array (``num_points``, ``poses``, ``timestamps``, ...) as numpy; the
         digests (schema 2; the checksums in schema 1) and the metadata arrays are first checked
@@ -324,7 +328,7 @@ class StoredSequence:
             StoreError: its chunk file cannot be read (permissions, network).
         """
         try:
-            return np.asarray((self.group["ground_points"] if ground else self._points)[index])
+            return np.asarray((self._ground_points if ground else self._points)[index])
         except Exception as exc:  # zarr's codecs raise several types for damaged bytes
             if isinstance(exc, OSError) or _is_transport_error(exc):
                 advice = "" if local_path(self.location) else f"; {remote_advice(self.location)}"
@@ -353,11 +357,20 @@ class StoredSequence:
         if not self.has_ground:
             return np.zeros((0, len(self.group.attrs["channels"])), dtype=np.float32)
         row = self.read_row(index, advise_check=advise_check, ground=True)
+        if check:
+            self.check_ground(index, row, advise_check=advise_check)
+        return row[: int(self._ground_counts[index])]
+
+    def check_ground(self, index: int, row: np.ndarray, *, advise_check: bool = True) -> None:
+        """Compare one padded ground row ``(G_max, C)`` with scan ``index``'s ground digest.
+
+        Raises:
+            DamagedScanError: they differ (changed bytes, or a missing chunk file read as zeros).
+        """
         count = int(self._ground_counts[index])
-        if check and scan_digest(row, count).tobytes() != self._content["ground_digests"][index].tobytes():
+        if scan_digest(row, count).tobytes() != self._content["ground_digests"][index].tobytes():
             raise self._damaged(index, "does not match its digest", check=advise_check, checks=("ground_digests",),
                                 ground=True)
-        return row[:count]
 
     def scan(self, index: int, *, check: bool = True) -> np.ndarray:
         """The valid rows of scan ``index``, ``(num_points, C)`` float32.
@@ -401,6 +414,14 @@ def _is_transport_error(exc: BaseException) -> bool:
             return True  # aiohttp's RuntimeErrors ("... inside a task"), say
         exc = exc.__cause__ or exc.__context__
     return False
+
+
+def _read_block(array, start: int, size: int) -> np.ndarray | None:
+    """Rows ``start : start + size`` of a per-scan array, or None where a chunk does not decode."""
+    try:
+        return np.asarray(array[start : start + size])
+    except Exception:  # zarr's codecs raise several types for damaged bytes
+        return None
 
 
 def _reason(exc: BaseException) -> str:
@@ -696,14 +717,16 @@ class PoseStore:
                 s._stored(hashes)
             S = int(g.attrs["scans_per_shard"])
             for start in range(0, s.num_scans, S):
-                try:
-                    block = np.asarray(s._points[start : start + S])
-                except Exception:  # a chunk that does not decode: read them one by one to name it
-                    block = None
+                # a shard at a time; a chunk that does not decode: its scans one by one, to name it
+                block = _read_block(s._points, start, S)
+                ground = _read_block(s._ground_points, start, S) if s.has_ground else None
                 for i in range(start, min(start + S, s.num_scans)):
                     row = block[i - start] if block is not None else s.read_row(i, advise_check=False)
                     s.check_scan(i, row, advise_check=False, checks=s.scan_checks)
-                    s.ground(i, advise_check=False)
+                    if s.has_ground:
+                        row = ground[i - start] if ground is not None else s.read_row(i, advise_check=False,
+                                                                                      ground=True)
+                        s.check_ground(i, row, advise_check=False)
                     if progress is not None:
                         progress(1)
             checked[name] = s.num_scans

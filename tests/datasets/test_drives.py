@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drives import write_bag, write_cloud_folder
+from drives import simulated_root, write_bag, write_cloud_folder
 
 from hapose.datasets import detect_format, open_drive, open_kitti
 from hapose.errors import ConfigError, DatasetNotFoundError, InvalidDatasetError
@@ -19,11 +19,7 @@ FRAMES = 8
 
 @pytest.fixture(scope="module")
 def sim_root(tmp_path_factory) -> Path:
-    from hapose.datasets.sim import simulate_sequence
-
-    root = tmp_path_factory.mktemp("sim") / "kitti"
-    simulate_sequence(root, "00", num_frames=FRAMES, seed=5)
-    return root
+    return simulated_root(tmp_path_factory, FRAMES, seed=5)
 
 
 @pytest.fixture(scope="module")

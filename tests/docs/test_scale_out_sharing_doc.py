@@ -3,24 +3,12 @@ tests/cli/test_remote_store_cli.py runs (tests/sharing.py builds them)."""
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
+from doctext import bash_lines, section
 from sharing import http_server_args, inspect_args, predict_args, preprocess_args, s3_options, train_args
-
-DOC = Path(__file__).resolve().parents[2] / "docs" / "scale-out.md"
-
-
-def _section(title: str) -> str:
-    text = DOC.read_text()
-    start = text.index(f"\n## {title}\n")
-    end = text.find("\n## ", start + 1)
-    return text[start:] if end < 0 else text[start:end]
 
 
 def test_sharing_commands_are_the_tested_ones():
-    (block,) = re.findall(r"```bash\n(.*?)```", _section("Sharing a store: S3 and HTTP"), flags=re.S)
-    lines = [line.split("  #")[0].rstrip() for line in block.splitlines()]
+    lines = bash_lines(section("scale-out.md", "Sharing a store: S3 and HTTP"))
     s3, http = "s3://bucket/kitti.zarr", "http://127.0.0.1:8000/kitti.zarr"
 
     def hapose(args, options=""):

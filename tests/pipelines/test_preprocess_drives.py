@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drives import write_bag, write_cloud_folder
+from drives import simulated_root, write_bag, write_cloud_folder
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
@@ -21,11 +21,7 @@ FRAMES = 10
 
 @pytest.fixture(scope="module")
 def sim_root(tmp_path_factory) -> Path:
-    from hapose.datasets.sim import simulate_sequence
-
-    root = tmp_path_factory.mktemp("sim") / "kitti"
-    simulate_sequence(root, "00", num_frames=FRAMES, seed=6)
-    return root
+    return simulated_root(tmp_path_factory, FRAMES, seed=6)
 
 
 @pytest.fixture(scope="module")
