@@ -7,10 +7,12 @@ identity), refinement
 1. registers every consecutive pair ``(i, i + 1)`` with point-to-plane ICP, seeded by the
    initial trajectory's relative pose (``seed="poses"``), or sequentially by the previous
    refined step (``seed="constant-velocity"``);
-2. registers the pairs further apart (``offsets``: by default 2, 4 and 10 scans apart),
-   seeded by composing the refined consecutive steps between them, which are closer than any
-   initial guess; they are what holds a long drive's drift down, as a local map does for
-   scan-to-map odometry;
+2. registers the pairs further apart (``offsets``: by default 2, 4, 10, 20 and 40 scans
+   apart), seeded by composing the refined consecutive steps between them, which are closer
+   than any initial guess; they are what holds a long drive's drift down, as a local map does
+   for scan-to-map odometry. A pair ``d`` scans apart starts at every ``d // pairs_spanning``-th
+   scan only (every 10th for 40 apart): about ``pairs_spanning`` of them span each scan, and one
+   starting at every scan would cost as much again for constraints that barely differ;
 3. puts all of them in one pose graph over the whole drive (:mod:`.pose_graph`): consecutive
    pairs as odometry edges, the others as robust edges, each with its ICP information; a
    consecutive pair that ICP could not register keeps the initial guess as a weak edge, so the
@@ -49,8 +51,13 @@ class RefineConfig(StrictModel):
 
     method: Literal["icp"] = "icp"
     offsets: tuple[int, ...] = Field(
-        (1, 2, 4, 10), min_length=1,
+        (1, 2, 4, 10, 20, 40), min_length=1,
         description="pairs (i, i + d) registered, for each d; 1 must be among them (the longer ones hold drift down)",
+    )
+    pairs_spanning: int = Field(
+        4, ge=0,
+        description="a long pair (i, i + d) starts at every (d // pairs_spanning)-th scan, so about this many pairs "
+                    "of each offset span a scan; 0: every scan",
     )
     max_distance: float = Field(
         1.0, gt=0, description="ICP correspondence distance (m) of the consecutive pairs; one stage, no coarse one"
@@ -207,8 +214,8 @@ def refine_trajectory(
             if on_pairs is not None:
                 on_pairs(len(idx))
             # 2. the pairs further apart whose scans are all loaded now, seeded by the refined steps
-            far.extend(_register_far(pool, clouds, steps, config.offsets, {**kw, "max_distance": config.far_distance},
-                                     range(idx.start + 1, idx.stop + 1)))
+            far.extend(_register_far(pool, clouds, steps, config.offsets, config.pairs_spanning,
+                                     {**kw, "max_distance": config.far_distance}, range(idx.start + 1, idx.stop + 1)))
             clouds.drop_below(idx.stop + 1 - d_max)
     step_T = [p.T_i_j if p.accepted else p.init_T_i_j for p in steps]
     chain = np.tile(np.eye(4), (F, 1, 1))
@@ -232,16 +239,17 @@ def refine_trajectory(
     return RefineResult(poses, steps + far, time.perf_counter() - t0, graph_seconds, graph.iterations)
 
 
-def _register_far(pool, clouds: _Clouds, steps: list[PairResult], offsets, kw: dict, new: range) -> list[PairResult]:
-    """Pairs ``(j - d, j)`` for ``d > 1`` in ``offsets`` and each scan ``j`` in ``new`` (the scans
-    whose step was just registered, so each pair is registered once), seeded by the composed
-    refined steps between them."""
+def _register_far(pool, clouds: _Clouds, steps: list[PairResult], offsets, spanning: int, kw: dict,
+                  new: range) -> list[PairResult]:
+    """Pairs ``(j - d, j)`` for ``d > 1`` in ``offsets`` and the scans ``j`` in ``new`` (the scans
+    whose step was just registered, so each pair is registered once) that are multiples of
+    ``d // spanning``, seeded by the composed refined steps between them."""
     step_T = [p.T_i_j if p.accepted else p.init_T_i_j for p in steps]
     futures = []
     for j in new:
         for d in offsets:
             i = j - d
-            if d == 1 or i < 0:
+            if d == 1 or i < 0 or (spanning and j % max(1, d // spanning)):
                 continue
             T = np.eye(4)
             for k in range(i, j):

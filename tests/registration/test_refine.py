@@ -119,8 +119,29 @@ def test_refinement_recovers_a_window_from_a_perturbed_start(window, seed):
     assert r_err < 0.002, r_err
     np.testing.assert_array_equal(res.poses_velo[0], np.eye(4))
     s = res.summary()
-    # the default offsets 1, 2, 4 (and 10, which a window of 10 scans does not reach)
+    # the default offsets 1, 2, 4 (and 10, 20 and 40, which a window of 10 scans does not reach)
     assert s["pairs"] == 9 + 8 + 6 and s["pairs_accepted"] == 23 and s["pairs_dropped"] == []
+
+
+def test_long_pairs_start_at_every_few_scans_only():
+    poses, scans = _drive(45, np.random.default_rng(3), yaw=0.0)
+    truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
+    start = _perturbed(truth, np.random.default_rng(2), 0.1, 0.005)
+    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(offsets=(1, 8, 20), threads=2))
+    pairs = sorted((p.i, p.j) for p in res.pairs)
+    # 8 apart: at every 2nd scan (8 // 4); 20 apart: at every 5th
+    assert pairs == sorted([(i, i + 1) for i in range(44)] + [(j - 8, j) for j in range(8, 45, 2)]
+                           + [(j - 20, j) for j in range(20, 45, 5)])
+    assert res.summary()["pairs_dropped"] == []
+    assert _errors(start, truth)[0] > 2.0
+    t_err, r_err = _errors(res.poses_velo, truth)
+    assert t_err < 0.08 and r_err < 0.001, (t_err, r_err)
+    # the long pairs hold the drift down: without them, 3x the error at the end of the 66 m
+    short = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(offsets=(1, 2, 4), threads=2))
+    assert _errors(short.poses_velo, truth)[0] > 2 * t_err
+    every = refine_trajectory(lambda k: scans[k], len(scans), start,
+                              RefineConfig(offsets=(1, 8, 20), pairs_spanning=0, threads=2))
+    assert len(every.pairs) == 44 + 37 + 25
 
 
 def test_refinement_keeps_the_guess_where_icp_fails(window):
