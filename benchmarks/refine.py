@@ -16,7 +16,10 @@ Stride k takes every k-th scan. Window APE uses the evaluation's windows of 10 s
 spaced, up to 100 a drive; a strided real sequence shorter than 10 scans is one window of all
 of them) in the KITTI camera frame; time per window divides a method's wall time by the tiling
 windows of W with stride W - 1, as ``hapose baseline`` reports it (``refine/network``: the
-network's inference and the refinement together; reading the store is left out of both). Stores
+network's inference and the refinement together; reading the store is left out of both). Every
+method first runs once, untimed, on the first real drive: one-off costs of a process (imports,
+first calls) would otherwise be spread over the 3 windows of the real drives at stride 1; the
+warm-up's times are printed and saved. Stores
 use the default preprocessing preset (``fast``). A straight window (GT turning less than the
 validation's threshold) counts against a method when its rotation error there exceeds the
 identity's (a spurious turn).
@@ -93,6 +96,27 @@ class Runner:
         return res.poses_velo, res.seconds
 
 
+def _warm_up(run: Runner, real) -> dict[str, float]:
+    """Each method once on the first real drive, untimed in the results: seconds of the first call."""
+    from hapose.datasets.kitti import open_kitti
+    from hapose.store import PoseStore
+
+    root, store, names = real
+    pstore = PoseStore(store)
+    seq = pstore.sequence(names[0])
+    idx = np.arange(seq.num_scans)
+    raw = open_kitti(root, names[:1])[0]
+    out = {}
+    t = time.perf_counter()
+    net, out["network"] = run.network(store, names[0], idx)
+    out["refine"] = run.refine(seq, pstore.channels, idx, net, "poses")[1]
+    for m in ("kiss-icp", "multiway-0.5"):
+        out[m] = run.baseline(m, raw, idx, True)[1]
+    print(f"warm-up on real {names[0]} ({time.perf_counter() - t:.1f} s), first calls: "
+          + ", ".join(f"{m} {s:.3f} s" for m, s in out.items()), flush=True)
+    return out
+
+
 def _window_errors(est_velo, gt_velo, T_cam0_velo, window):
     """Per evaluation window: (APE t, APE r, whether it goes straight, the identity's APE r)."""
     from hapose.eval.metrics import window_ape
@@ -141,6 +165,7 @@ def main() -> None:
     mcfg = model_config(ckpt)
     run = Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window)
     data = _prepare(args)
+    warm_up = _warm_up(run, data["real"])
     rows = []
     for key in ("real", "sim"):
         root, store, names = data[key]
@@ -218,7 +243,7 @@ def main() -> None:
                 print(f"| {d['method']} | {d['t_rel_percent']:.2f} | {d['r_rel_deg_per_100m']:.3f} | "
                       f"{d['seconds_per_window']:.3f} |")
     if args.json:
-        args.json.write_text(json.dumps({"windows": rows, "long_drive": drift}, indent=2))
+        args.json.write_text(json.dumps({"warm_up_seconds": warm_up, "windows": rows, "long_drive": drift}, indent=2))
 
 
 if __name__ == "__main__":

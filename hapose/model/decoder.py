@@ -31,6 +31,9 @@ class PoseDecoder(nn.Module):
 
     def __init__(self, cfg: DecoderConfig, dim: int, inputs: int = 2):
         super().__init__()
+        # roma imports torch._dynamo (about 2 s): here, with the model, rather than in the first forward
+        import roma  # noqa: F401
+
         h1, h2 = cfg.hidden
         self.translation_scale = cfg.translation_scale
         n_rot = 6 if cfg.rotation == "6d" else 9
