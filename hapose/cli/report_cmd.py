@@ -30,7 +30,10 @@ def report(
 
 @handle_errors
 def render(
-    kitti_root: Path = typer.Argument(..., help="KITTI odometry root (GT from its poses/XX.txt when present)."),
+    drive: Path = typer.Argument(
+        ..., help="The drive: a KITTI odometry root, a folder of .bin/.ply/.pcd scans or a ROS bag (docs/drives.md); "
+        "GT from its pose file when it has one."
+    ),
     sequence: str = typer.Option(..., "--sequence", "-s", help="The sequence, e.g. 07."),
     start: int = typer.Option(..., "--start", help="Index of the window's first scan."),
     window: int = typer.Option(10, "--window", "-W", help="Scans in the window."),
@@ -40,13 +43,19 @@ def render(
         "'hapose evaluate' reads them), or with one pose file; repeat for more."),
     out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
     max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),
+    drive_format: str | None = typer.Option(
+        None, "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
+    ),
+    topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
     """Draw one window's scans unaligned, aligned with each trajectory and with GT (top views, a colour per scan)."""
     from hapose.pipelines.render import run_render
 
     setup_logging(verbose)
-    result = run_render(kitti_root, sequence, start, out, window=window, poses=poses or [], max_range=max_range)
+    options = {k: v for k, v in {"format": drive_format, "topic": topic}.items() if v is not None}
+    result = run_render(drive, sequence, start, out, window=window, poses=poses or [], max_range=max_range,
+                        drive_options=options)
     for name, (t, r) in result.window_ape.items():
         typer.echo(f"{name}: window APE {t:.4f} m, {r:.5f} rad")
     typer.echo(f"wrote {result.path} ({len(result.panels)} panels: {'; '.join(result.panels)})")

@@ -302,6 +302,21 @@ def open_drive(
     return [_open_bag(path, name, topic, gt)]
 
 
+def open_sequence(path: str | Path, sequence: str, **options) -> KittiSequence | DriveSequence:
+    """One sequence of a drive of any format: sequence ``sequence`` of a KITTI root, or a drive of
+    another format read as that sequence (``options``: :func:`open_drive`'s, ``format`` among them).
+
+    Raises:
+        ConfigError, DatasetNotFoundError, InvalidDatasetError: from :func:`open_drive`.
+    """
+    fmt = options.pop("format", None) or detect_format(path)
+    if fmt == "kitti":
+        (seq,) = open_drive(path, format=fmt, sequences=[sequence], **options)
+    else:
+        (seq,) = open_drive(path, format=fmt, name=sequence, **options)
+    return seq
+
+
 def _open_folder(folder: Path, name: str, timestamps, gt, skip_bad_scans: bool) -> DriveSequence:
     import natsort
 

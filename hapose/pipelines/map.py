@@ -92,17 +92,10 @@ def open_drive(drive: str | Path, sequence: str, drive_options: dict | None = No
     Raises:
         ConfigError, DatasetNotFoundError, InvalidDatasetError: from :func:`hapose.datasets.open_drive`.
     """
-    from hapose.datasets import detect_format
-    from hapose.datasets import open_drive as open_any
+    from hapose.datasets import KittiSequence, open_sequence
 
-    options = dict(drive_options or {})
-    fmt = options.pop("format", None) or detect_format(drive)
-    if fmt == "kitti":
-        (seq,) = open_any(drive, format=fmt, sequences=[sequence], **options)
-        where = str(seq.sequence_dir / "velodyne")
-    else:
-        (seq,) = open_any(drive, format=fmt, name=sequence, **options)
-        where = str(seq.path)
+    seq = open_sequence(drive, sequence, **(drive_options or {}))
+    where = str(seq.sequence_dir / "velodyne") if isinstance(seq, KittiSequence) else str(seq.path)
     return MapDrive(name=seq.name, num_scans=len(seq), T_cam0_velo=seq.T_cam0_velo, scans=where,
                     load_scan=seq.load_scan)
 

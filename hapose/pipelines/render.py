@@ -1,9 +1,10 @@
-"""``hapose render``: the seed paper's alignment figure for one window of a KITTI drive.
+"""``hapose render``: the seed paper's alignment figure for one window of a drive (a KITTI root,
+a folder of scans or a ROS bag: :func:`hapose.datasets.open_drive`).
 
 Top views of the window's scans, one colour per scan: unaligned (each in its own frame), aligned
 with each given trajectory (``NAME=DIR``, DIR holding ``XX.txt`` or ``XX.tum`` as ``hapose predict``
 and ``hapose baseline`` write, or another name of :mod:`hapose.trajectories.files`; or a pose
-file, TUM when named ``*.tum`` or ``*_tum.txt``, else KITTI), and aligned with the GT when the KITTI root has
+file, TUM when named ``*.tum`` or ``*_tum.txt``, else KITTI), and aligned with the GT when the drive has
 it. Every trajectory is re-anchored at the window's first scan, so the panels share its frame.
 """
 
@@ -53,7 +54,7 @@ def parse_pose_specs(specs: list[str]) -> list[tuple[str, Path]]:
 
 
 def run_render(
-    kitti_root: str | Path,
+    drive: str | Path,
     sequence: str,
     start: int,
     out_png: str | Path,
@@ -64,11 +65,13 @@ def run_render(
     voxel_size: float = 0.2,
     max_points: int = 20_000,
     panel_px: int = 600,
+    drive_options: dict | None = None,
 ) -> RenderResult:
     """Draw the alignment figure of frames ``start .. start + window - 1`` of ``sequence``.
 
     Args:
-        kitti_root: the KITTI odometry root (GT from its ``poses/XX.txt`` when present).
+        drive: a KITTI odometry root (GT from its ``poses/XX.txt`` when present), or a drive of
+            another format read as ``sequence`` (GT from its pose file, when it has one).
         sequence: e.g. ``"07"``.
         start: index of the window's first scan.
         out_png: the PNG to write.
@@ -78,12 +81,13 @@ def run_render(
         voxel_size: drawn points are thinned to one per voxel of this size (m) ...
         max_points: ... and at most this many per scan (a seeded random subset).
         panel_px: each panel's size in pixels (the image is ``panels * panel_px`` wide).
+        drive_options: :func:`hapose.datasets.open_drive`'s ``format``, ``topic``, ...
 
     Raises:
         ConfigError: a bad spec or window.
-        DatasetNotFoundError, InvalidDatasetError: a bad KITTI root or pose file.
+        DatasetNotFoundError, InvalidDatasetError: a bad drive or pose file.
     """
-    from hapose.datasets.kitti import open_kitti, parse_sequences
+    from hapose.datasets import open_sequence, parse_sequences
     from hapose.eval.metrics import window_ape
     from hapose.eval.plots import plot_alignment, pyplot
     from hapose.preprocess.steps import crop_range, voxel_downsample
@@ -103,7 +107,7 @@ def run_render(
     names = parse_sequences(str(sequence))
     if names is None or len(names) != 1:
         raise ConfigError(f"--sequence {sequence!r}: the figure shows one sequence; give one, e.g. 07")
-    (seq,) = open_kitti(kitti_root, names)
+    seq = open_sequence(drive, names[0], **(drive_options or {}))
     F = len(seq)
     if window > F:
         raise ConfigError(f"--window {window}: sequence {seq.name} holds {F} scans; use --window 2 to {F}")
@@ -152,7 +156,7 @@ def run_render(
     if gt is not None:
         panels.append(("ground truth", window_poses(gt)))
     else:
-        logger.warning("no ground truth for sequence %s under %s; no GT panel", seq.name, kitti_root)
+        logger.warning("no ground truth for sequence %s of %s; no GT panel", seq.name, drive)
     result.panels = [t for t, _ in panels]
     frames = result.frames
     plot_alignment(
@@ -161,6 +165,6 @@ def run_render(
         out_png,
         frame_ids=frames,
         panel_px=panel_px,
-        title=f"KITTI {seq.name}, frames {frames[0]}-{frames[-1]}: top view in frame {frames[0]}'s LiDAR frame",
+        title=f"sequence {seq.name}, frames {frames[0]}-{frames[-1]}: top view in frame {frames[0]}'s LiDAR frame",
     )
     return result

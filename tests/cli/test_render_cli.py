@@ -58,6 +58,44 @@ def test_render_window(kitti_sample, drifting, tmp_path):
 
 
 @pytest.mark.kitti
+def test_a_folder_drive_renders_as_its_kitti_sequence(kitti_sample, tmp_path):
+    """The scans and GT of seq 07 as a folder drive (LiDAR-frame TUM GT, no calibration): the same
+    window APE as the KITTI root's figure, the GT panel from the folder's poses.txt."""
+    from drives import write_cloud_folder
+
+    folder = write_cloud_folder(kitti_sample, tmp_path / "drive", ".bin", seq="07")
+    gt = read_kitti_poses(kitti_sample / "poses" / "07.txt")
+    steps = np.linalg.inv(gt[:-1]) @ gt[1:]
+    steps[:, :3, 3] *= 1.05
+    est = [np.eye(4)]
+    for S in steps:
+        est.append(est[-1] @ S)
+    # hapose's trajectory of the folder drive, read as sequence 00: its frame is the LiDAR's
+    from hapose.datasets import open_kitti
+    from hapose.trajectories import kitti_camera_to_velo
+
+    (k,) = open_kitti(kitti_sample, ["07"])
+    write_kitti_poses(tmp_path / "drift" / "00.txt", kitti_camera_to_velo(np.stack(est), k.T_cam0_velo))
+    out = tmp_path / "folder.png"
+    r = invoke("render", folder, "-s", "00", "--start", 0, "--poses", f"drift={tmp_path / 'drift'}", "--out", out)
+    assert r.exit_code == 0, r.output
+    t, rot = window_ape(np.stack(est)[:10], gt[:10])
+    lines = r.stdout.splitlines()
+    assert lines[0] == f"drift: window APE {t:.4f} m, {rot:.5f} rad"
+    assert lines[1].endswith(f"drift: APE {t:.3f} m, {rot:.4f} rad; ground truth)")
+    assert out.stat().st_size > 10_000
+    r = invoke("render", folder, "-s", "00", "--start", 0, "--topic", "/points", "--out", tmp_path / "x.png")
+    assert (r.exit_code, r.stderr) == (2, f"error: --topic does not apply to a folder drive ({folder})\n")
+    r = invoke("render", folder, "-s", "00", "--start", 0, "--drive-format", "rosbag", "--out", tmp_path / "x.png")
+    assert (r.exit_code, r.stderr) == (
+        2,
+        f"error: {folder} holds no .bag file and no metadata.yaml; expected a ROS 1 .bag file or a ROS 2 bag folder "
+        "(metadata.yaml with .db3 or .mcap) with PointCloud2 messages\n",
+    )
+    assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.kitti
 def test_tum_folders_and_files_are_read_as_evaluate_reads_them(kitti_sample, drifting, tmp_path):
     from hapose.trajectories import write_tum_poses
 
