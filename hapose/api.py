@@ -37,7 +37,8 @@ class PoseEstimator:
     """
 
     def __init__(self, checkpoint: dict, source: str, *, device: str = "auto", refine: bool = False,
-                 window: int | None = None, stride: int | None = None, batch_size: int = 16, stitch: str = "chain"):
+                 window: int | None = None, stride: int | None = None, batch_size: int = 16, stitch: str = "chain",
+                 passes: int = 1):
         from hapose.model import ScanSampler, load_model, resolve_device
         from hapose.model.checkpoint import model_config
         from hapose.pipelines.predict import PredictConfig
@@ -54,7 +55,7 @@ class PoseEstimator:
         self.preprocess_config = PreprocessConfig.model_validate(checkpoint["preprocess_config"])
         self.predict_config = PredictConfig(
             window=window, stride=stride, batch_size=batch_size, device=resolve_device(device), stitch=stitch,
-            refine=RefineConfig() if refine else None,
+            passes=passes, refine=RefineConfig() if refine else None,
         ).resolve(mcfg)
         self._model = load_model(checkpoint, self.predict_config.device)
         self._sampler = ScanSampler(mcfg)
@@ -67,7 +68,7 @@ class PoseEstimator:
             checkpoint: a checkpoint path; None for the bundled model.
             **options: ``device`` (``auto``, ``cpu``, ``cuda``), ``refine`` (True: ICP and a pose
                 graph from the network's poses, as ``--refine icp``), ``window``, ``stride``,
-                ``batch_size``, ``stitch`` (as ``hapose predict``'s options).
+                ``batch_size``, ``stitch``, ``passes`` (as ``hapose predict``'s options).
 
         Raises:
             CheckpointNotFoundError, CheckpointError: no such checkpoint, or not one of hapose's.
@@ -104,7 +105,7 @@ class PoseEstimator:
         """
         from tqdm.auto import tqdm
 
-        from hapose.pipelines.predict import trajectory_from_scans
+        from hapose.pipelines.predict import sample_scan, trajectory_from_scans
         from hapose.pipelines.preprocess import sequence_config
         from hapose.preprocess import load_preprocess_config
         from hapose.preprocess.scan import preprocess_scan, too_few_points
@@ -137,10 +138,9 @@ class PoseEstimator:
         if len(indices) < 2:
             raise InvalidDatasetError(f"only {len(indices)} of the {K} scans keep enough points after preprocessing; "
                                       "a trajectory needs at least 2")
-        seed = self.predict_config.seed
-        sampled = self._sampler.split(np.stack([
-            self._sampler.sample_rows([r], np.random.default_rng([seed, int(i)]))[0] for r, i in zip(rows, indices)
-        ]))
+        pc = self.predict_config
+        stacked = np.stack([sample_scan(self._sampler, r, pc.seed, int(i), pc.samples) for r, i in zip(rows, indices)])
+        sampled = [self._sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(pc.samples)]
         # what the refinement registers: the scan's points and its ground, as a store keeps them
         icp_rows = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
             [r[:, :6] for r in rows]

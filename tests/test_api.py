@@ -61,6 +61,17 @@ def test_estimate_equals_hapose_predict(drive, estimator, tmp_path):
     np.testing.assert_allclose(estimator.estimate([s[:, :3] for s in scans]), poses, atol=1e-9)
 
 
+def test_estimate_with_passes_equals_hapose_predict_passes(drive, estimator, tmp_path):
+    (seq,) = open_drive(drive)
+    scans = [seq.load_scan(i) for i in range(len(seq))]
+    poses = PoseEstimator.from_pretrained(device="cpu", passes=4).estimate(scans)
+    np.testing.assert_allclose(poses, _predict_cli(drive, tmp_path, "--passes", "4"), atol=1e-6)
+    # another estimate (a mirrored pass and a second point sample) of the same motion
+    assert np.abs(poses - estimator.estimate(scans)).max() > 1e-4
+    driven = np.linalg.norm(seq.poses_velo[-1, :3, 3])
+    assert np.linalg.norm(poses[:, :3, 3] - seq.poses_velo[:, :3, 3], axis=1).max() < 0.25 * driven
+
+
 @pytest.mark.slow
 def test_refined_estimate_equals_hapose_predict_refine_icp(drive, tmp_path):
     (seq,) = open_drive(drive)

@@ -31,6 +31,11 @@ def predict(
     batch_size: int = typer.Option(16, "--batch-size", "-b", min=1, help="Windows per forward pass."),
     device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
     stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
+    passes: int = typer.Option(
+        1, "--passes", min=1, max=64,
+        help="Network passes a window, their poses averaged: odd ones mirror the scans left to right, each pair "
+        "reads its own point sample; N times the network's time (docs/prediction.md: what they gain).",
+    ),
     allow_config_mismatch: bool = typer.Option(
         False,
         "--allow-config-mismatch",
@@ -61,7 +66,7 @@ def predict(
     if refine not in ("none", "icp"):
         raise ConfigError(f"--refine {refine!r}: expected none or icp")
     config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
-                           refine=RefineConfig() if refine == "icp" else None)
+                           passes=passes, refine=RefineConfig() if refine == "icp" else None)
     names = parse_sequences(sequences) if sequences is not None else None
     report = run_predict(
         store,

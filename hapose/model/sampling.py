@@ -141,6 +141,10 @@ def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, max_ra
     return sample_scans([points], num, rng, max_range, method, pool, voxel, lead)[0]
 
 
+# Mirroring left to right in a scan's frame (y -> -y): the poses of a mirrored window are M T M.
+MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
 @dataclass(frozen=True)
 class SampledScans:
     """A network's input for scans: the keyword arguments of
@@ -171,6 +175,18 @@ class SampledScans:
             f.name: np.stack([getattr(it, f.name) for it in items])
             for f in fields(first) if getattr(first, f.name) is not None
         })
+
+    def mirrored(self) -> SampledScans:
+        """The same scans mirrored left to right in their LiDAR frames: ``y`` and the normals'
+        ``ny`` negated (columns 1 and 4), the rest kept. A window of mirrored scans is the window
+        of the mirrored drive, whose poses are ``M @ T @ M`` with ``M = diag(1, -1, 1, 1)``."""
+        def flip(a):
+            out = a.copy() if isinstance(a, np.ndarray) else a.clone()
+            out[..., 1] = -out[..., 1]
+            out[..., 4] = -out[..., 4]
+            return out
+
+        return self.map(flip)
 
     def inputs(self, device: str = "cpu") -> dict:
         """The keyword inputs of the network, as torch tensors on ``device``."""

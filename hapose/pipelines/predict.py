@@ -63,6 +63,9 @@ class PredictConfig(StrictModel):
         device: ``auto``, ``cpu`` or ``cuda`` (:func:`hapose.model.resolve_device`).
         stitch: ``chain`` or ``graph`` (:data:`hapose.trajectories.STITCHERS`).
         seed: the point-sampling seed.
+        passes: network passes over each window, whose poses are averaged (test-time
+            augmentation): pass k reads point sample k // 2, mirrored left to right when k is
+            odd (:meth:`~hapose.model.SampledScans.mirrored`). 1: one pass, the sample of ``seed``.
         refine: geometric refinement of the network's trajectory (``--refine icp``,
             :mod:`hapose.registration.refine`); None: the network alone.
     """
@@ -73,7 +76,13 @@ class PredictConfig(StrictModel):
     device: str = "auto"
     stitch: str = "chain"
     seed: int = 0
+    passes: int = Field(1, ge=1, le=64)
     refine: RefineConfig | None = None
+
+    @property
+    def samples(self) -> int:
+        """Point samples of each scan the passes read: ``ceil(passes / 2)``."""
+        return -(-self.passes // 2)
 
     def resolve(self, model: ModelConfig) -> PredictConfig:
         """The same with window and stride decided for a network of config ``model``.
@@ -120,17 +129,29 @@ def file_sha256(path: Path) -> str:
     return "sha256:" + h.hexdigest()
 
 
+def sample_seed(seed: int, index: int, sample: int = 0) -> list[int]:
+    """The seed of point sample ``sample`` of scan ``index``: ``[seed, index]`` for the first (so a
+    scan looks the same in every window that holds it), ``[seed, index, sample]`` for the others."""
+    return [int(seed), int(index)] + ([int(sample)] if sample else [])
+
+
+def sample_scan(sampler: ScanSampler, rows: np.ndarray, seed: int, index: int, samples: int = 1) -> np.ndarray:
+    """Scan ``index``'s valid rows -> its ``samples`` point samples, ``(samples, max(M, R), C)``."""
+    return np.stack([sampler.sample_rows([rows], np.random.default_rng(sample_seed(seed, index, s)))[0]
+                     for s in range(samples)])
+
+
 class _ScanReader:
     """Map-style dataset: scan ``indices[k]`` of a stored sequence -> its sampled rows
-    ``(max(M, R), C)`` (:meth:`~hapose.model.ScanSampler.sample_rows`), with seed (seed, scan index).
+    ``(samples, max(M, R), C)`` (:func:`sample_scan`).
 
     A scan that cannot be read comes back as its :class:`~hapose.errors.HaposeError`, as data: torch
     re-raises a worker's exception with the worker's traceback folded into its message."""
 
     def __init__(self, location: str, name: str, indices: np.ndarray, sampler: ScanSampler, seed: int,
-                 storage_options: dict | None = None):
+                 storage_options: dict | None = None, samples: int = 1):
         self.location, self.name, self.indices, self.sampler, self.seed = location, name, indices, sampler, seed
-        self.storage_options = storage_options
+        self.storage_options, self.samples = storage_options, samples
         self._seq = None
 
     def __len__(self) -> int:
@@ -143,7 +164,7 @@ class _ScanReader:
             if self._seq is None:
                 self._seq = PoseStore(self.location, storage_options=self.storage_options).sequence(self.name)
             i = int(self.indices[k])
-            return self.sampler.sample_rows([self._seq.scan(i)], np.random.default_rng([self.seed, i]))[0]
+            return sample_scan(self.sampler, self._seq.scan(i), self.seed, i, self.samples)
         except HaposeError as exc:
             return exc
 
@@ -169,14 +190,34 @@ def read_sampled_scans(
     left out (the result then holds the scans not reported, in order). ``storage_options``: a
     store URL's filesystem options, with which each DataLoader worker opens the store.
     """
+    return read_scan_samples(location, name, indices, sampler, seed=seed, num_workers=num_workers,
+                             progress=progress, on_damaged=on_damaged, storage_options=storage_options)[0]
+
+
+def read_scan_samples(
+    location: str,
+    name: str,
+    indices: np.ndarray,
+    sampler: ScanSampler,
+    *,
+    samples: int = 1,
+    seed: int = 0,
+    num_workers: int = 2,
+    progress: bool = False,
+    on_damaged=None,
+    storage_options: dict | None = None,
+) -> list[SampledScans]:
+    """:func:`read_sampled_scans` with ``samples`` point samples of every scan (each scan read
+    once): one :class:`~hapose.model.SampledScans` a sample, the first the one
+    :func:`read_sampled_scans` gives (seeds: :func:`sample_seed`)."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     from hapose.pipelines.loading import loader_batches
 
     loader = DataLoader(
-        _ScanReader(location, name, indices, sampler, seed, storage_options), batch_size=64, num_workers=num_workers,
-        collate_fn=list,
+        _ScanReader(location, name, indices, sampler, seed, storage_options, samples), batch_size=64,
+        num_workers=num_workers, collate_fn=list,
     )
     rows = []
     with loader_batches(loader) as batches:
@@ -191,29 +232,39 @@ def read_sampled_scans(
                     rows.append(item)
     if not rows:
         raise HaposeError(f"sequence {name} in {location}: none of its {len(indices)} scans could be read")
-    return sampler.split(np.stack(rows))
+    stacked = np.stack(rows)  # (F, samples, rows, C)
+    return [sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(samples)]
 
 
 def predict_windows(
-    model, scans: SampledScans, window: int, stride: int, batch_size: int = 16, device: str = "cpu", on_scans=None
+    model, scans: SampledScans | list[SampledScans], window: int, stride: int, batch_size: int = 16,
+    device: str = "cpu", on_scans=None, passes: int = 1,
 ) -> tuple[list[int], list[np.ndarray]]:
     """Run the network over windows of a sequence's sampled scans.
 
     Args:
         model: the network, in eval mode.
-        scans: the sequence's sampled scans, in order (:func:`read_sampled_scans`).
+        scans: the sequence's sampled scans, in order (:func:`read_sampled_scans`), or several
+            point samples of them (:func:`read_scan_samples`), at least ``ceil(passes / 2)``.
         window, stride: W and S (clipped to the sequence).
         on_scans: optional ``callback(n)`` with the number of scans newly covered after a batch.
+        passes: network passes over each window, averaged (:attr:`PredictConfig.passes`): pass k
+            reads sample k // 2, mirrored when k is odd; their poses' mean, projected onto SE(3).
 
     Returns:
         ``(starts, window_poses)``: window starts and per window ``(w, 4, 4)`` float64 ``T_first_k``.
     """
     import torch
 
+    from hapose.geometry import nearest_rigid
     from hapose.model import SampledScans
+    from hapose.model.sampling import MIRROR
     from hapose.trajectories import window_starts
 
-    F = len(scans.points)
+    samples = [scans] if isinstance(scans, SampledScans) else list(scans)
+    if len(samples) < -(-passes // 2):
+        raise ValueError(f"{passes} passes read {-(-passes // 2)} point samples of each scan; {len(samples)} given")
+    F = len(samples[0].points)
     w = min(window, F)
     starts = window_starts(F, w, min(stride, w - 1))
     window_poses: list[np.ndarray] = []
@@ -221,8 +272,14 @@ def predict_windows(
     with torch.no_grad():
         for b in range(0, len(starts), batch_size):
             chunk = starts[b : b + batch_size]
-            batch = SampledScans.stack([scans.map(lambda a, s=s: a[s : s + w]) for s in chunk])
-            window_poses.extend(model(**batch.inputs(device)).float().cpu().numpy().astype(np.float64))
+            outs = []
+            for k in range(passes):
+                batch = SampledScans.stack([samples[k // 2].map(lambda a, s=s: a[s : s + w]) for s in chunk])
+                if k % 2:
+                    batch = batch.mirrored()
+                T = model(**batch.inputs(device)).float().cpu().numpy().astype(np.float64)
+                outs.append(MIRROR @ T @ MIRROR if k % 2 else T)
+            window_poses.extend(outs[0] if passes == 1 else nearest_rigid(np.mean(outs, axis=0)))
             if on_scans is not None:
                 on_scans(chunk[-1] + w - covered)
             covered = chunk[-1] + w
@@ -238,7 +295,8 @@ def trajectory_from_scans(
 
     Args:
         model: the network, in eval mode.
-        scans: the valid scans' model input, in order.
+        scans: the valid scans' model input, in order; a list of ``cfg.samples`` point samples
+            of them for ``cfg.passes`` > 2 (:func:`read_scan_samples`).
         cfg: the resolved config (:meth:`PredictConfig.resolve`).
         load_rows: ``load_rows(k)`` -> valid scan k's rows ``(N, 6)`` x y z nx ny nz (LiDAR frame),
             needed by the refinement.
@@ -253,19 +311,20 @@ def trajectory_from_scans(
 
     from hapose.trajectories import STITCHERS
 
-    bar = tqdm(total=len(scans.points), desc=f"predict {name}".strip(), unit="scan", disable=not progress)
+    first = scans if not isinstance(scans, list) else scans[0]
+    bar = tqdm(total=len(first.points), desc=f"predict {name}".strip(), unit="scan", disable=not progress)
     t1 = time.perf_counter()
     starts, window_poses = predict_windows(
-        model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update
+        model, scans, cfg.window, cfg.stride, cfg.batch_size, cfg.device, on_scans=bar.update, passes=cfg.passes
     )
     t_infer = time.perf_counter() - t1
     bar.close()
     info = {"windows": len(starts), "inference_seconds": t_infer, "seconds_per_window": t_infer / len(starts)}
-    poses_velo = STITCHERS[cfg.stitch](len(scans.points), starts, window_poses)
+    poses_velo = STITCHERS[cfg.stitch](len(first.points), starts, window_poses)
     if cfg.refine is not None:
         from hapose.registration.refine import refine_trajectory
 
-        K = len(scans.points)
+        K = len(first.points)
         bar = tqdm(total=max(K - 1, 0), desc=f"refine {name}".strip(), unit="pair", disable=not progress)
         try:
             refined = refine_trajectory(load_rows, K, poses_velo, cfg.refine, on_pairs=bar.update)
@@ -460,9 +519,10 @@ def run_predict(
             logger.warning("%s; left out and interpolated (--skip-bad-scans)", exc)
             damaged.append(exc.index)
 
-        scans = read_sampled_scans(
-            str(store_location), name, indices, sampler, seed=cfg.seed, num_workers=num_workers, progress=progress,
-            on_damaged=skip if skip_bad_scans else None, storage_options=storage_options,
+        scans = read_scan_samples(
+            str(store_location), name, indices, sampler, samples=cfg.samples, seed=cfg.seed,
+            num_workers=num_workers, progress=progress, on_damaged=skip if skip_bad_scans else None,
+            storage_options=storage_options,
         )
         if damaged:
             valid[damaged] = False

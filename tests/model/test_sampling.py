@@ -145,3 +145,31 @@ def test_the_sampler_of_a_model_with_a_denser_reference_splits_one_sampling():
         ModelConfig.model_validate({"sampling": {"num_points": 32}, "encoder": {"k": 8, "use_reflectance": True}})
     )
     assert refl.sample(scans, rng).points.shape == (3, 32, 7)
+
+
+def test_mirrored_scans_are_the_mirrored_drives_scans():
+    """A scan mirrored left to right (y and ny negated) is what the mirrored drive's scan sees from
+    the mirrored pose M T M: the identity behind averaging a mirrored pass with a plain one."""
+    from scipy.spatial.transform import Rotation
+
+    from hapose.geometry import inverse, make_se3
+    from hapose.model import SampledScans
+    from hapose.model.sampling import MIRROR
+
+    rng = np.random.default_rng(0)
+    world = rng.normal(0, 10, (50, 3))
+    normals = rng.normal(0, 1, (50, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    T = make_se3(Rotation.from_euler("zyx", [0.3, 0.02, -0.01]).as_matrix(), [4.0, 1.5, 0.1])
+
+    def seen(T_world_scan, pts, nrm):
+        T_scan_world = inverse(T_world_scan)
+        return np.hstack([pts @ T_scan_world[:3, :3].T + T_scan_world[:3, 3], nrm @ T_scan_world[:3, :3].T])
+
+    scan = np.hstack([seen(T, world, normals), rng.uniform(0, 1, (50, 1))])  # x y z nx ny nz reflectance
+    got = SampledScans(scan.astype(np.float32)[None]).mirrored().points[0]
+    M = MIRROR[:3, :3]
+    expected = seen(MIRROR @ T @ MIRROR, world @ M, normals @ M)
+    np.testing.assert_allclose(got[:, :6], expected, atol=1e-4)
+    np.testing.assert_array_equal(got[:, 6], scan[:, 6].astype(np.float32))
+    np.testing.assert_array_equal(SampledScans(got[None]).mirrored().points[0], scan.astype(np.float32))

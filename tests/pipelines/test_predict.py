@@ -36,6 +36,7 @@ def test_predict_writes_kitti_files_and_run_json(sample_store, tiny_checkpoint, 
         "device": "cpu",
         "stitch": "chain",
         "seed": 0,
+        "passes": 1,
         "refine": None,
         "sampling": {
             "num_points": 32,
@@ -141,6 +142,35 @@ def test_prediction_samples_within_the_models_range(sample_store):
     assert near.shape == whole.shape == (3, 64, 6)
     r_whole, r_near = np.linalg.norm(whole[..., :3], axis=-1), np.linalg.norm(near[..., :3], axis=-1)
     assert r_near.max() < 15.0 < r_whole.max()
+
+
+@pytest.mark.kitti
+def test_passes_average_mirrored_passes_and_point_samples(sample_store, tiny_checkpoint):
+    from hapose.geometry import nearest_rigid
+    from hapose.model import ScanSampler, load_model, read_checkpoint
+    from hapose.model.checkpoint import model_config
+    from hapose.model.sampling import MIRROR
+    from hapose.pipelines.predict import predict_windows, read_sampled_scans, read_scan_samples
+
+    ckpt = read_checkpoint(tiny_checkpoint)
+    model, sampler = load_model(ckpt), ScanSampler(model_config(ckpt))
+    idx = np.arange(10)
+    first, second = read_scan_samples(str(sample_store), "07", idx, sampler, samples=2, num_workers=0)
+    one = read_sampled_scans(str(sample_store), "07", idx, sampler, num_workers=0)
+    np.testing.assert_array_equal(first.points, one.points)  # sample 0 is the one-pass sample
+    assert not np.array_equal(first.points, second.points)
+
+    def run(scans, passes=1):
+        return np.stack(predict_windows(model, scans, 4, 3, passes=passes)[1])
+
+    plain, mirrored = run(first), MIRROR @ run(first.mirrored()) @ MIRROR
+    np.testing.assert_allclose(run(first, passes=2), nearest_rigid((plain + mirrored) / 2), atol=1e-9)
+    other, other_mirrored = run(second), MIRROR @ run(second.mirrored()) @ MIRROR
+    np.testing.assert_allclose(run([first, second], passes=4),
+                               nearest_rigid((plain + mirrored + other + other_mirrored) / 4), atol=1e-9)
+    assert np.abs(run([first, second], passes=4) - plain).max() > 1e-4
+    with pytest.raises(ValueError, match="^3 passes read 2 point samples of each scan; 1 given$"):
+        run([first], passes=3)
 
 
 def _trained_on(ckpt_path, tmp_path, name, **sections):
