@@ -32,7 +32,7 @@ def predict(
     device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
     stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
     passes: int = typer.Option(
-        1, "--passes", min=1, max=64,
+        1, "--passes",
         help="Network passes a window, their poses averaged: odd ones mirror the scans left to right, each pair "
         "reads its own point sample; N times the network's time (docs/prediction.md: what they gain).",
     ),

@@ -76,7 +76,7 @@ class PredictConfig(StrictModel):
     device: str = "auto"
     stitch: str = "chain"
     seed: int = 0
-    passes: int = Field(1, ge=1, le=64)
+    passes: int = 1
     refine: RefineConfig | None = None
 
     @property
@@ -88,8 +88,8 @@ class PredictConfig(StrictModel):
         """The same with window and stride decided for a network of config ``model``.
 
         Raises:
-            ConfigError: a window the checkpoint cannot take, a stride that leaves a gap, or an
-                unknown stitching.
+            ConfigError: a window the checkpoint cannot take, a stride that leaves a gap, an
+                unknown stitching, or passes outside 1-64.
         """
         W = model.window if self.window is None else self.window
         if not 2 <= W <= model.window:
@@ -103,6 +103,8 @@ class PredictConfig(StrictModel):
             )
         if self.stitch not in ("chain", "graph"):
             raise ConfigError(f"--stitch {self.stitch!r}: expected chain or graph")
+        if not 1 <= self.passes <= 64:
+            raise ConfigError(f"--passes {self.passes}: use 1 to 64 network passes a window")
         return self.model_copy(update={"window": W, "stride": S})
 
 

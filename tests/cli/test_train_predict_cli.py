@@ -117,6 +117,8 @@ def test_predict_bad_input(sample_store, checkpoint, tmp_path):
         (["-W", 0], "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"),
         (["-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
         (["-W", 3, "-S", 0], "--stride 0: consecutive windows must share a scan; use 1 to 2 for windows of 3"),
+        (["--passes", 0], "--passes 0: use 1 to 64 network passes a window"),
+        (["--passes", 65], "--passes 65: use 1 to 64 network passes a window"),
     ):
         r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, *option, "--quiet")
         assert (r.exit_code, r.stderr) == (2, f"error: {line}\n"), option
