@@ -29,7 +29,7 @@ def map_(
         False, "--sharpness", help="Also print the map's mean point-to-plane spread (m; lower is sharper)."
     ),
     drive_format: str | None = typer.Option(
-        None, "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
+        None, "--format", "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
     ),
     topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),

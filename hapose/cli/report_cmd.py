@@ -44,7 +44,7 @@ def render(
     out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
     max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),
     drive_format: str | None = typer.Option(
-        None, "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
+        None, "--format", "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
     ),
     topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
