@@ -105,7 +105,7 @@ class PoseEstimator:
         """
         from tqdm.auto import tqdm
 
-        from hapose.pipelines.predict import sample_scan, trajectory_from_scans
+        from hapose.pipelines.predict import sample_scan, split_samples, trajectory_from_scans
         from hapose.pipelines.preprocess import sequence_config
         from hapose.preprocess import load_preprocess_config
         from hapose.preprocess.scan import preprocess_scan, too_few_points
@@ -139,8 +139,8 @@ class PoseEstimator:
             raise InvalidDatasetError(f"only {len(indices)} of the {K} scans keep enough points after preprocessing; "
                                       "a trajectory needs at least 2")
         pc = self.predict_config
-        stacked = np.stack([sample_scan(self._sampler, r, pc.seed, int(i), pc.samples) for r, i in zip(rows, indices)])
-        sampled = [self._sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(pc.samples)]
+        sampled = split_samples(self._sampler, np.stack([sample_scan(self._sampler, r, pc.seed, int(i), pc.samples)
+                                                         for r, i in zip(rows, indices)]))
         # what the refinement registers: the scan's points and its ground, as a store keeps them
         icp_rows = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
             [r[:, :6] for r in rows]

@@ -81,8 +81,8 @@ class PredictConfig(StrictModel):
 
     @property
     def samples(self) -> int:
-        """Point samples of each scan the passes read: ``ceil(passes / 2)``."""
-        return -(-self.passes // 2)
+        """Point samples of each scan the passes read (:func:`samples_for`)."""
+        return samples_for(self.passes)
 
     def resolve(self, model: ModelConfig) -> PredictConfig:
         """The same with window and stride decided for a network of config ``model``.
@@ -129,6 +129,22 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return "sha256:" + h.hexdigest()
+
+
+def samples_for(passes: int) -> int:
+    """Point samples of each scan that ``passes`` network passes read: ``ceil(passes / 2)`` (a
+    sample, then its mirror)."""
+    return -(-passes // 2)
+
+
+def split_samples(sampler: ScanSampler, stacked: np.ndarray) -> list[SampledScans]:
+    """``(F, samples, max(M, R), C)`` rows of :func:`sample_scan` for F scans -> one
+    :class:`~hapose.model.SampledScans` a sample."""
+    return [sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(stacked.shape[1])]
+
+
+def _as_samples(scans: SampledScans | list[SampledScans]) -> list[SampledScans]:
+    return list(scans) if isinstance(scans, list | tuple) else [scans]
 
 
 def sample_seed(seed: int, index: int, sample: int = 0) -> list[int]:
@@ -234,8 +250,7 @@ def read_scan_samples(
                     rows.append(item)
     if not rows:
         raise HaposeError(f"sequence {name} in {location}: none of its {len(indices)} scans could be read")
-    stacked = np.stack(rows)  # (F, samples, rows, C)
-    return [sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(samples)]
+    return split_samples(sampler, np.stack(rows))
 
 
 def predict_windows(
@@ -263,9 +278,9 @@ def predict_windows(
     from hapose.model.sampling import MIRROR
     from hapose.trajectories import window_starts
 
-    samples = [scans] if isinstance(scans, SampledScans) else list(scans)
-    if len(samples) < -(-passes // 2):
-        raise ValueError(f"{passes} passes read {-(-passes // 2)} point samples of each scan; {len(samples)} given")
+    samples = _as_samples(scans)
+    if len(samples) < samples_for(passes):
+        raise ValueError(f"{passes} passes read {samples_for(passes)} point samples of each scan; {len(samples)} given")
     F = len(samples[0].points)
     w = min(window, F)
     starts = window_starts(F, w, min(stride, w - 1))
@@ -313,7 +328,7 @@ def trajectory_from_scans(
 
     from hapose.trajectories import STITCHERS
 
-    first = scans if not isinstance(scans, list) else scans[0]
+    first = _as_samples(scans)[0]
     bar = tqdm(total=len(first.points), desc=f"predict {name}".strip(), unit="scan", disable=not progress)
     t1 = time.perf_counter()
     starts, window_poses = predict_windows(
