@@ -2,7 +2,7 @@
 and GT alike so that every window stays exactly consistent.
 
 Each draws from the window's generator only when it is on, in a fixed order (reverse, then
-rotation about z, turns, speed), so that a window is determined by (seed, index) alone.
+rotation about z, turns, speed, mirror), so that a window is determined by (seed, index) alone.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hapose.geometry import inverse, make_se3, rotation_about_axis
+from hapose.model.sampling import MIRROR
 from hapose.pipelines.train.config import AugmentConfig
 
 
@@ -84,6 +85,26 @@ def rotate_about_z(points: np.ndarray, poses: np.ndarray, angle: float) -> tuple
     return points, T @ poses @ inverse(T)
 
 
+def mirror_left_right(points: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mirror every scan of a window left to right in its own frame: ``y`` negated, and the
+    normals' ``ny`` when present. The result is the window of the mirrored drive (a left turn
+    becomes a right turn), whose poses are ``M @ T_first_k @ M`` with ``M = diag(1, -1, 1, 1)``;
+    it is what ``hapose predict --passes`` reads on its odd passes.
+
+    Args:
+        points: ``(W, M, C)`` x y z, then normals in channels 3-5 when ``C >= 6``.
+        poses: ``(W, 4, 4)`` ``T_first_k``.
+
+    Returns:
+        New ``(points, poses)``.
+    """
+    points = points.copy()
+    points[..., 1] = -points[..., 1]
+    if points.shape[-1] >= 6:
+        points[..., 4] = -points[..., 4]
+    return points, MIRROR @ poses @ MIRROR
+
+
 class WindowAugmenter:
     """The augmentations of an :class:`~hapose.pipelines.train.config.AugmentConfig`."""
 
@@ -106,4 +127,6 @@ class WindowAugmenter:
             points, poses = apply_yaw_rate(points, poses, rng.uniform(-cfg.yaw_rate, cfg.yaw_rate))
         if cfg.speed and rng.random() < cfg.speed_fraction:
             points, poses = apply_speed(points, poses, np.array([rng.uniform(-cfg.speed, cfg.speed), 0.0, 0.0]))
+        if cfg.mirror and rng.random() < cfg.mirror:
+            points, poses = mirror_left_right(points, poses)
         return points, poses

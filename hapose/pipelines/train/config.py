@@ -30,8 +30,8 @@ logger = logging.getLogger(__name__)
 
 class AugmentConfig(StrictModel):
     """Frame skipping (a higher apparent speed; stride 0 a stopped car), windows played backwards,
-    one rotation about z per window, synthetic speed and synthetic turns
-    (:mod:`hapose.pipelines.train.augment`)."""
+    one rotation about z per window, synthetic speed, synthetic turns and windows mirrored left to
+    right (:mod:`hapose.pipelines.train.augment`)."""
 
     strides: tuple[Annotated[int, Field(ge=0)], ...] = Field((1, 2, 3), min_length=1)
     rotate_z: bool = True
@@ -40,6 +40,7 @@ class AugmentConfig(StrictModel):
     speed_fraction: float = Field(1.0, ge=0, le=1, description="share of windows given a synthetic speed")
     yaw_rate: float = Field(0.0, ge=0, le=0.5, description="max synthetic turn rate (rad per scan); 0 = off")
     yaw_fraction: float = Field(0.5, ge=0, le=1, description="share of windows given a synthetic turn")
+    mirror: float = Field(0.0, ge=0, le=1, description="share of windows mirrored left to right (y negated)")
 
     @classmethod
     def off(cls) -> AugmentConfig:

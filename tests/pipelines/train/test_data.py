@@ -159,6 +159,48 @@ def test_synthetic_speed_moves_each_scan_and_keeps_the_window_consistent():
     np.testing.assert_allclose(P[3, :3, 3], poses[3, :3, 3] + poses[3, :3, :3] @ [0.9, 0, 0], atol=1e-12)
 
 
+def test_a_mirrored_window_is_the_mirrored_drive():
+    from hapose.geometry import make_se3, rotation_about_axis
+    from hapose.pipelines.train.augment import mirror_left_right
+
+    rng = np.random.default_rng(2)
+    world = rng.uniform(-20, 20, size=(30, 3))  # points in scan 1's frame
+    normals = rng.normal(size=(30, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    # a left turn (+yaw) while drifting left (+y)
+    poses = np.stack([make_se3(rotation_about_axis(np.array([0, 0, 1.0]), 0.03 * k), [0.9 * k, 0.1 * k, 0.02 * k])
+                      for k in range(4)])
+    scans = []
+    for T in poses:
+        Ti = np.linalg.inv(T)
+        scans.append(np.hstack([world @ Ti[:3, :3].T + Ti[:3, 3], normals @ Ti[:3, :3].T, np.ones((30, 1))]))
+    points = np.stack(scans).astype(np.float32)
+    q, P = mirror_left_right(points, poses)
+    mirrored_world, mirrored_normals = world * [1, -1, 1], normals * [1, -1, 1]
+    for k in range(4):
+        # every mirrored scan, moved by its new GT, lands on the mirrored points of scan 1
+        np.testing.assert_allclose(q[k, :, :3].astype(np.float64) @ P[k, :3, :3].T + P[k, :3, 3], mirrored_world,
+                                   atol=1e-4)
+        np.testing.assert_allclose(q[k, :, 3:6].astype(np.float64) @ P[k, :3, :3].T, mirrored_normals, atol=1e-5)
+        assert np.arctan2(P[k, 1, 0], P[k, 0, 0]) == pytest.approx(-0.03 * k, abs=1e-12)  # now a right turn
+        np.testing.assert_allclose(P[k, :3, 3], [0.9 * k, -0.1 * k, 0.02 * k], atol=1e-12)
+        assert np.linalg.det(P[k, :3, :3]) == pytest.approx(1.0)  # still a rotation
+    np.testing.assert_array_equal(q[..., 6], points[..., 6])  # reflectance kept
+
+
+@pytest.mark.kitti
+def test_mirror_in_the_dataset(sample_store):
+    kw = dict(window=4, num_points=64, seed=1, specs=[WindowSpec("07", 0, 1, 4)])
+    plain = dataset(sample_store, ["07"], **kw)[0]
+    mirrored = dataset(sample_store, ["07"], mirror=1.0, **kw)[0]
+    M = np.diag([1.0, -1.0, 1.0, 1.0])
+    np.testing.assert_allclose(mirrored["poses"], M @ plain["poses"] @ M, atol=1e-6)
+    flip = np.array([1, -1, 1, 1, -1, 1], dtype=np.float32)
+    np.testing.assert_array_equal(mirrored["scans"].points, plain["scans"].points * flip)
+    never = dataset(sample_store, ["07"], mirror=0.0, **kw)[0]
+    np.testing.assert_array_equal(never["scans"].points, plain["scans"].points)
+
+
 @pytest.mark.kitti
 def test_a_model_with_a_denser_cross_scan_reference_gets_its_rows(sample_store):
     mcfg = cross_scan_model(5, 128)
