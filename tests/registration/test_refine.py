@@ -147,13 +147,15 @@ def test_long_pairs_start_at_every_few_scans_only():
 def test_refinement_keeps_the_guess_where_icp_fails(window):
     poses, scans = window
     truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
-    blank = [s if k != 5 else s[:5] for k, s in enumerate(scans)]  # scan 5 has 5 points left
+    blank = [s if k != 5 else s[:40] for k, s in enumerate(scans)]  # scan 5 has 40 points left
     res = refine_trajectory(lambda k: blank[k], len(blank), truth,
                             RefineConfig(threads=1, min_fitness=0.5, offsets=(1, 2, 5)))
     dropped = res.summary()["pairs_dropped"]
-    # every pair with scan 5; (0, 5) matches 4 of its 5 points, above min_fitness, below min_correspondences
+    # every pair with scan 5: (0, 5) matches most of its 40 points, above min_fitness, below min_correspondences
+    # (with 5 points left, that pair's fitness went from 0 to 1 from run to run of the same process)
     assert dropped == [[4, 5], [5, 6], [3, 5], [0, 5], [5, 7]]
-    assert next(p for p in res.pairs if (p.i, p.j) == (0, 5)).fitness >= 0.5
+    far = next(p for p in res.pairs if (p.i, p.j) == (0, 5))
+    assert far.fitness > 0.8 and far.correspondences < RefineConfig().min_correspondences
     # the graph stays connected through the kept guesses (here the truth) and the far pairs
     t_err, r_err = _errors(res.poses_velo, truth)
     assert t_err < 0.05 and r_err < 0.002
