@@ -145,6 +145,16 @@ def sample_points(points: np.ndarray, num: int, rng: np.random.Generator, max_ra
 MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
 
 
+def mirror_rows(rows):
+    """A copy of point rows ``(..., C)`` (numpy or torch) mirrored left to right in their frame:
+    ``y`` negated, and the normals' ``ny`` when the rows hold normals (``C >= 6``)."""
+    out = rows.copy() if isinstance(rows, np.ndarray) else rows.clone()
+    out[..., 1] = -out[..., 1]
+    if out.shape[-1] >= 6:
+        out[..., 4] = -out[..., 4]
+    return out
+
+
 @dataclass(frozen=True)
 class SampledScans:
     """A network's input for scans: the keyword arguments of
@@ -179,14 +189,9 @@ class SampledScans:
     def mirrored(self) -> SampledScans:
         """The same scans mirrored left to right in their LiDAR frames: ``y`` and the normals'
         ``ny`` negated (columns 1 and 4), the rest kept. A window of mirrored scans is the window
-        of the mirrored drive, whose poses are ``M @ T @ M`` with ``M = diag(1, -1, 1, 1)``."""
-        def flip(a):
-            out = a.copy() if isinstance(a, np.ndarray) else a.clone()
-            out[..., 1] = -out[..., 1]
-            out[..., 4] = -out[..., 4]
-            return out
-
-        return self.map(flip)
+        of the mirrored drive, whose poses are ``M @ T @ M`` with ``M = diag(1, -1, 1, 1)``
+        (:func:`mirror_rows`)."""
+        return self.map(mirror_rows)
 
     def inputs(self, device: str = "cpu") -> dict:
         """The keyword inputs of the network, as torch tensors on ``device``."""

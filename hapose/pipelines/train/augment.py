@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hapose.geometry import inverse, make_se3, rotation_about_axis
-from hapose.model.sampling import MIRROR
+from hapose.model.sampling import MIRROR, mirror_rows
 from hapose.pipelines.train.config import AugmentConfig
 
 
@@ -98,11 +98,7 @@ def mirror_left_right(points: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray
     Returns:
         New ``(points, poses)``.
     """
-    points = points.copy()
-    points[..., 1] = -points[..., 1]
-    if points.shape[-1] >= 6:
-        points[..., 4] = -points[..., 4]
-    return points, MIRROR @ poses @ MIRROR
+    return mirror_rows(points), MIRROR @ poses @ MIRROR
 
 
 class WindowAugmenter:
