@@ -29,6 +29,8 @@ from hapose.pipelines.train.data import collate
 from hapose.pipelines.train.validation import is_turning
 from hapose.store import PoseStore
 
+LOSS = LossConfig(beta=100.0)
+
 
 def rms_angle(R: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.linalg.norm(Rotation.from_matrix(R).as_rotvec(), axis=1) ** 2)))
@@ -55,6 +57,18 @@ def score(model, items: list[dict]) -> dict:
             "straight_worse": int((a[st, 2] > a[st, 1]).sum())}
 
 
+def train_step(model, opt, sched, batch: dict):
+    """One step of the bundled recipe's loss (rotation weighted 100), gradients clipped to norm 1;
+    returns the loss."""
+    loss, _ = pose_loss(model(**batch["scans"].inputs("cpu")), batch["poses"], LOSS)
+    opt.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+    opt.step()
+    sched.step()
+    return loss
+
+
 def main() -> None:
     torch.set_num_threads(2)
     torch.manual_seed(0)
@@ -69,18 +83,11 @@ def main() -> None:
     print("step 0", score(model, items), flush=True)
     opt = torch.optim.Adam(model.parameters(), lr=3e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
-    cfg = LossConfig(beta=100.0)
     rng = np.random.default_rng(0)
     t0 = time.time()
     for step in range(1, steps + 1):
         model.train()
-        batch = collate([items[i] for i in rng.integers(len(items), size=4)])
-        loss, _ = pose_loss(model(**batch["scans"].inputs("cpu")), batch["poses"], cfg)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        sched.step()
+        loss = train_step(model, opt, sched, collate([items[i] for i in rng.integers(len(items), size=4)]))
         if step % 250 == 0:
             print(f"step {step} ({time.time() - t0:.0f} s) loss {float(loss.detach()):.4f} "
                   f"lr {sched.get_last_lr()[0]:.1e}", score(model, items), flush=True)

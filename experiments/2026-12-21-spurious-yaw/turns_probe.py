@@ -25,11 +25,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
+from memorise import train_step  # noqa: E402
 from straight_yaw import window_rows  # noqa: E402
 
 from hapose.model import ScanSampler, load_model, read_checkpoint  # noqa: E402
 from hapose.model.checkpoint import model_config  # noqa: E402
-from hapose.model.loss import LossConfig, pose_loss  # noqa: E402
 from hapose.pipelines.train import WindowDataset  # noqa: E402
 from hapose.pipelines.train.config import AugmentConfig  # noqa: E402
 from hapose.pipelines.train.data import collate  # noqa: E402
@@ -73,17 +73,10 @@ def main() -> None:
         opt = torch.optim.Adam(model.parameters(), lr=1e-4)
         sched = torch.optim.lr_scheduler.LambdaLR(
             opt, lambda s: min(1.0, (s + 1) / 100) * 0.5 * (1 + np.cos(np.pi * s / steps)))
-        cfg = LossConfig(beta=100.0)
         t0 = time.time()
         model.train()
         for step in range(steps):
-            batch = collate([ds[4 * step + k] for k in range(4)])
-            loss, _ = pose_loss(model(**batch["scans"].inputs("cpu")), batch["poses"], cfg)
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-            sched.step()
+            train_step(model, opt, sched, collate([ds[4 * step + k] for k in range(4)]))
         print(f"| yaw_fraction {frac}, {steps} steps ({time.time() - t0:.0f} s) | {score(model, mcfg, data)} |",
               flush=True)
 
