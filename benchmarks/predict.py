@@ -38,10 +38,9 @@ def main() -> None:
 
     from hapose.datasets.sim import simulate_drive
     from hapose.eval.evaluation import evaluate_sequence
-    from hapose.model import ScanSampler, load_model, read_checkpoint
-    from hapose.model.checkpoint import model_config
+    from hapose.model import read_checkpoint
     from hapose.pipelines.evaluate import run_evaluate
-    from hapose.pipelines.predict import predict_windows, read_sampled_scans, run_predict
+    from hapose.pipelines.predict import InferenceEngine, predict_windows, run_predict
     from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess import load_preprocess_config
     from hapose.store import PoseStore
@@ -69,11 +68,11 @@ def main() -> None:
     t_pred = statistics.median(pred_times)
     n = rep_out.scans
 
-    ckpt = read_checkpoint(args.checkpoint)
-    model = load_model(ckpt)
+    engine = InferenceEngine(read_checkpoint(args.checkpoint))
+    model = engine.model
     s = PoseStore(store).sequence(seq)
     valid = s.array("scan_ok").astype(bool)
-    pts = read_sampled_scans(str(store), seq, np.flatnonzero(valid), ScanSampler(model_config(ckpt)))
+    pts = engine.read(s, np.flatnonzero(valid)).samples
     gt = read_kitti_poses(root / "poses" / f"{seq}.txt")
     path_length = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
     rows = []

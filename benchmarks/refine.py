@@ -62,26 +62,25 @@ def _prepare(args):
 
 
 class Runner:
-    """The methods on one strided drive: scan indices ``idx`` of a sequence."""
+    """The methods on one strided drive: scan indices ``idx`` of a sequence, read once."""
 
-    def __init__(self, model, sampler, window: int):
-        self.model, self.sampler, self.window = model, sampler, window
+    def __init__(self, engine):
+        self.engine, self.window = engine, engine.window
 
-    def network(self, store, name, idx):
-        from hapose.pipelines.predict import predict_windows, read_sampled_scans
-        from hapose.trajectories import stitch_chain
+    def read(self, seq, channels, idx):
+        # the network's samples and what hapose predict --refine icp registers: the scans and the
+        # ground the store keeps
+        return self.engine.read(seq, idx, registration_channels=channels, num_workers=0)
 
-        scans = read_sampled_scans(str(store), name, idx, self.sampler, num_workers=0)
+    def network(self, inputs):
         t = time.perf_counter()
-        starts, outs = predict_windows(self.model, scans, self.window, self.window - 1)
-        return stitch_chain(len(idx), starts, outs), time.perf_counter() - t
+        poses = self.engine.network_trajectory(inputs.samples)
+        return poses, time.perf_counter() - t
 
-    def refine(self, seq, channels, idx, init, seed):
-        from hapose.pipelines.predict import stored_rows
-        from hapose.registration.refine import RefineConfig, refine_trajectory
+    def refine(self, inputs, init_poses, init):
+        from hapose.registration.refine import RefineConfig
 
-        # what hapose predict --refine icp registers: the scans and the ground the store keeps
-        res = refine_trajectory(stored_rows(seq, channels, idx), len(idx), init, RefineConfig(), seed=seed)
+        res = self.engine.refine(inputs.registration_rows, init_poses, init=init, config=RefineConfig())
         return res.poses_velo, res.seconds, res.summary()
 
     @staticmethod
@@ -108,8 +107,9 @@ def _warm_up(run: Runner, real) -> dict[str, float]:
     raw = open_kitti(root, names[:1])[0]
     out = {}
     t = time.perf_counter()
-    net, out["network"] = run.network(store, names[0], idx)
-    out["refine"] = run.refine(seq, pstore.channels, idx, net, "poses")[1]
+    inputs = run.read(seq, pstore.channels, idx)
+    net, out["network"] = run.network(inputs)
+    out["refine"] = run.refine(inputs, net, "poses")[1]
     for m in ("kiss-icp", "multiway-0.5"):
         out[m] = run.baseline(m, raw, idx, True)[1]
     print(f"warm-up on real {names[0]} ({time.perf_counter() - t:.1f} s), first calls: "
@@ -119,19 +119,11 @@ def _warm_up(run: Runner, real) -> dict[str, float]:
 
 def _window_errors(est_velo, gt_velo, T_cam0_velo, window):
     """Per evaluation window: (APE t, APE r, whether it goes straight, the identity's APE r)."""
-    from hapose.eval.metrics import window_ape
-    from hapose.eval.protocol import evenly_spaced_windows
-    from hapose.pipelines.train.validation import is_turning
-    from hapose.trajectories import velo_to_kitti_camera
+    from dataclasses import astuple
 
-    est, gt = velo_to_kitti_camera(est_velo, T_cam0_velo), velo_to_kitti_camera(gt_velo, T_cam0_velo)
-    w = min(window, len(gt))
-    out = []
-    for s in evenly_spaced_windows(len(gt), w, 100):
-        g = gt[s : s + w]
-        t, r = window_ape(est[s : s + w], g)
-        out.append((t, r, not is_turning(g), window_ape(np.tile(np.eye(4), (w, 1, 1)), g)[1]))
-    return out
+    from hapose.eval.protocol import window_errors
+
+    return [astuple(e) for e in window_errors(est_velo, gt_velo, T_cam0_velo, window)]
 
 
 def main() -> None:
@@ -154,16 +146,14 @@ def main() -> None:
 
     from hapose.datasets.kitti import open_kitti
     from hapose.eval.metrics import kitti_segment_errors
-    from hapose.model import ScanSampler, load_model, read_checkpoint
-    from hapose.model.checkpoint import model_config, read_bundled_checkpoint
+    from hapose.model import load_checkpoint
+    from hapose.pipelines.predict import InferenceEngine
     from hapose.store import PoseStore
     from hapose.trajectories import velo_to_kitti_camera
 
     torch.set_num_threads(2)
     args.work.mkdir(parents=True, exist_ok=True)
-    ckpt = read_checkpoint(args.checkpoint) if args.checkpoint else read_bundled_checkpoint()[0]
-    mcfg = model_config(ckpt)
-    run = Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window)
+    run = Runner(InferenceEngine(load_checkpoint(args.checkpoint)))
     data = _prepare(args)
     warm_up = _warm_up(run, data["real"])
     rows = []
@@ -180,12 +170,13 @@ def main() -> None:
                 gt = np.linalg.solve(gt[0], gt)
                 tiles = max(1, int(np.ceil((len(idx) - 1) / (run.window - 1))))
                 est = {}
-                est["network"], sec = run.network(store, name, idx)
+                inputs = run.read(seq, pstore.channels, idx)
+                est["network"], sec = run.network(inputs)
                 out = {"network": sec}
-                for m, init, seed in (("refine/identity", np.tile(np.eye(4), (len(idx), 1, 1)), "poses"),
-                                      ("refine/const-vel", None, "constant-velocity"),
-                                      ("refine/network", est["network"], "poses")):
-                    est[m], out[m], _ = run.refine(seq, pstore.channels, idx, init, seed)
+                for m, start, init in (("refine/identity", np.tile(np.eye(4), (len(idx), 1, 1)), "poses"),
+                                       ("refine/const-vel", None, "constant-velocity"),
+                                       ("refine/network", est["network"], "poses")):
+                    est[m], out[m], _ = run.refine(inputs, start, init)
                 out["refine/network"] += out["network"]  # the method's cost: the network, then ICP
                 methods = ["kiss-icp", "multiway-0.5"] + (
                     ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
@@ -218,8 +209,9 @@ def main() -> None:
         idx = np.arange(seq.num_scans)
         gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
         tiles = int(np.ceil((len(idx) - 1) / (run.window - 1)))
-        net, t_net = run.network(store, "00", idx)
-        ref, t_ref, summ = run.refine(seq, long_store.channels, idx, net, "poses")
+        inputs = run.read(seq, long_store.channels, idx)
+        net, t_net = run.network(inputs)
+        ref, t_ref, summ = run.refine(inputs, net, "poses")
         kiss, t_kiss = run.baseline("kiss-icp", raw, idx, False)
         methods = (("network", net, t_net), ("refine/network", ref, t_net + t_ref), ("kiss-icp", kiss, t_kiss))
         for m, est, sec in methods:

@@ -23,10 +23,10 @@ import sys
 import numpy as np
 import torch
 
-from hapose.model import load_model, read_checkpoint
-from hapose.model.checkpoint import model_config
+from hapose.eval.protocol import is_turning
+from hapose.model import read_checkpoint
 from hapose.pipelines.train import WindowDataset, WindowSpec, validate_windows
-from hapose.pipelines.train.validation import blind_guesses, is_turning, mean_motion, validation_windows
+from hapose.pipelines.train.validation import blind_guesses, mean_motion, validation_windows
 from hapose.store import PoseStore
 
 
@@ -39,8 +39,8 @@ SHIFTS = (0.0, 0.5, 1.0, 2.0)  # m a scan
 
 def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
     ckpt = read_checkpoint(ckpt_path)
-    model = load_model(ckpt)
-    mcfg, tcfg = model_config(ckpt), ckpt["config"]["train"]
+    model = ckpt.load_model()
+    mcfg, tcfg = ckpt.model_config, ckpt.config["train"]
     store = PoseStore(location)
     val = list(tcfg["val_sequences"])
     train = tcfg["train_sequences"] or [s for s in store.complete_sequences if s not in val]
@@ -48,7 +48,7 @@ def main(ckpt_path: str, location: str, seqs: str | None = None) -> None:
     names = seqs.split(",") if seqs else val
     true_yaw, pred_yaw, turning, held = [], [], [], []
     true_dist, pred_dist, stopped_dist, shifted = [], [], [], []
-    print(f"{ckpt_path} (step {ckpt['step']}) on {location}")
+    print(f"{ckpt_path} (step {ckpt.step}) on {location}")
     for name in names:
         specs = validation_windows(store, [name], mcfg.window, tcfg["val_windows"])
         ds = WindowDataset(location, [name], mcfg, specs=specs, seed=tcfg["seed"])

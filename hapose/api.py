@@ -16,10 +16,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hapose.errors import CheckpointError, InvalidDatasetError
+
+if TYPE_CHECKING:
+    from hapose.model import Checkpoint
 
 logger = logging.getLogger(__name__)
 
@@ -36,32 +40,26 @@ class PoseEstimator:
         source: what the model was read from (``bundled:hapose-cpu-v1.pt`` or a path).
     """
 
-    def __init__(self, checkpoint: dict, source: str, *, device: str = "auto", refine: bool = False,
+    def __init__(self, checkpoint: Checkpoint, *, device: str = "auto", refine: bool = False,
                  window: int | None = None, stride: int | None = None, batch_size: int = 16, stitch: str = "chain",
                  passes: int = 1):
-        from hapose.model import ScanSampler, load_model, resolve_device
-        from hapose.model.checkpoint import model_config
-        from hapose.pipelines.predict import PredictConfig
+        from hapose.pipelines.predict import InferenceEngine, predict_config
         from hapose.preprocess.config import PreprocessConfig
-        from hapose.registration.refine import RefineConfig
 
-        if "preprocess_config" not in checkpoint:
+        if checkpoint.preprocess_config is None:
             raise CheckpointError(
-                f"{source} records no preprocessing config (an older checkpoint); the API preprocesses scans with the "
-                "model's own config: use 'hapose preprocess' and 'hapose predict' with it instead"
+                f"{checkpoint.source} records no preprocessing config (an older checkpoint); the API preprocesses "
+                "scans with the model's own config: use 'hapose preprocess' and 'hapose predict' with it instead"
             )
-        mcfg = model_config(checkpoint)
-        self.source = source
-        self.preprocess_config = PreprocessConfig.model_validate(checkpoint["preprocess_config"])
-        self.predict_config = PredictConfig(
-            window=window, stride=stride, batch_size=batch_size, device=resolve_device(device), stitch=stitch,
-            passes=passes, refine=RefineConfig() if refine else None,
-        ).resolve(mcfg)
-        self._model = load_model(checkpoint, self.predict_config.device)
-        self._sampler = ScanSampler(mcfg)
+        self.source = checkpoint.source
+        self.preprocess_config = PreprocessConfig.model_validate(checkpoint.preprocess_config)
+        options = dict(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
+                       passes=passes)
+        self._engine = InferenceEngine(checkpoint, predict_config(options, refine="icp" if refine else "none"))
+        self.predict_config = self._engine.config
 
     @classmethod
-    def from_pretrained(cls, checkpoint: str | Path | None = None, **options) -> PoseEstimator:
+    def from_pretrained(cls, checkpoint: str | Path | None = None, **options: Any) -> PoseEstimator:
         """The bundled model (docs/model_card.md), or a checkpoint written by ``hapose train``.
 
         Args:
@@ -74,13 +72,9 @@ class PoseEstimator:
             CheckpointNotFoundError, CheckpointError: no such checkpoint, or not one of hapose's.
             ConfigError: an option the model cannot take.
         """
-        from hapose.model import read_checkpoint
-        from hapose.model.checkpoint import BUNDLED_NAME, read_bundled_checkpoint
+        from hapose.model import load_checkpoint
 
-        if checkpoint is None:
-            ckpt, _ = read_bundled_checkpoint()
-            return cls(ckpt, f"bundled:{BUNDLED_NAME}", **options)
-        return cls(read_checkpoint(checkpoint), str(checkpoint), **options)
+        return cls(load_checkpoint(checkpoint), **options)
 
     def estimate(self, scans: Sequence[np.ndarray], timestamps: Sequence[float] | None = None, *,
                  kitti_correction: bool = False, progress: bool = False) -> np.ndarray:
@@ -105,8 +99,6 @@ class PoseEstimator:
         """
         from tqdm.auto import tqdm
 
-        from hapose.pipelines.predict import sample_scan, split_samples, trajectory_from_scans
-        from hapose.pipelines.preprocess import sequence_config
         from hapose.preprocess import load_preprocess_config
         from hapose.preprocess.scan import preprocess_scan, too_few_points
         from hapose.trajectories import interpolate_missing
@@ -115,9 +107,7 @@ class PoseEstimator:
         if K < 2:
             raise InvalidDatasetError(f"estimate() got {K} scan(s); a trajectory needs at least 2")
         times = _timestamps(timestamps, K)
-        cfg = self.preprocess_config
-        if not kitti_correction:
-            cfg = sequence_config(_NotKitti, cfg)
+        cfg = self.preprocess_config.for_drive(kitti_correction)
         refine = self.predict_config.refine is not None
         if refine and not cfg.ground.keep_points:
             # the ground the default preset keeps for the refinement (a model's config may predate it)
@@ -138,23 +128,13 @@ class PoseEstimator:
         if len(indices) < 2:
             raise InvalidDatasetError(f"only {len(indices)} of the {K} scans keep enough points after preprocessing; "
                                       "a trajectory needs at least 2")
-        pc = self.predict_config
-        sampled = split_samples(self._sampler, np.stack([sample_scan(self._sampler, r, pc.seed, int(i), pc.samples)
-                                                         for r, i in zip(rows, indices)]))
         # what the refinement registers: the scan's points and its ground, as a store keeps them
-        icp_rows = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
+        registration = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
             [r[:, :6] for r in rows]
-        poses_velo, _ = trajectory_from_scans(self._model, sampled, self.predict_config,
-                                              load_rows=lambda k: icp_rows[k], progress=progress)
+        poses_velo, _ = self._engine.trajectory(self._engine.sample(rows, indices), registration, progress=progress)
         T = np.full((K, 4, 4), np.nan)
         T[valid] = poses_velo
         return interpolate_missing(T, valid, times)
-
-
-class _NotKitti:
-    """A drive that is not KITTI's own data, for :func:`~hapose.pipelines.preprocess.sequence_config`."""
-
-    kitti_correction = False
 
 
 def _as_scan(scan, i: int) -> np.ndarray:

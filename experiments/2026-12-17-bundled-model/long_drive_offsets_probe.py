@@ -6,33 +6,27 @@ The network's trajectory seeds the refinement with pairs (1, 2), (1, 2, 4) and (
 apart; KITTI devkit t_rel / r_rel of each.
 """
 
-import sys
 import time
 
 import numpy as np
 import torch
 
-sys.path.insert(0, "benchmarks")
-import refine as bench  # noqa: E402 (benchmarks/refine.py)
-
-from hapose.eval.metrics import kitti_segment_errors  # noqa: E402
-from hapose.model import ScanSampler, load_model  # noqa: E402
-from hapose.model.checkpoint import model_config, read_bundled_checkpoint  # noqa: E402
-from hapose.registration.refine import RefineConfig, refine_trajectory  # noqa: E402
-from hapose.store import PoseStore  # noqa: E402
-from hapose.trajectories import velo_to_kitti_camera  # noqa: E402
+from hapose.eval.metrics import kitti_segment_errors
+from hapose.model.checkpoint import read_bundled_checkpoint
+from hapose.pipelines.predict import InferenceEngine
+from hapose.registration.refine import RefineConfig, refine_trajectory
+from hapose.store import PoseStore
+from hapose.trajectories import velo_to_kitti_camera
 
 STORE = "/work/bench/long.zarr"
 
 torch.set_num_threads(2)
-ckpt = read_bundled_checkpoint()[0]
-mcfg = model_config(ckpt)
-run = bench.Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window)
+engine = InferenceEngine(read_bundled_checkpoint())
 seq = PoseStore(STORE).sequence("00")
 idx = np.arange(seq.num_scans)
-windows = int(np.ceil((len(idx) - 1) / (mcfg.window - 1)))
+windows = int(np.ceil((len(idx) - 1) / (engine.window - 1)))
 gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)
-net, _ = run.network(STORE, "00", idx)
+net = engine.network_trajectory(engine.read(seq, idx, num_workers=0).samples)
 for offsets in ((1, 2), (1, 2, 4), (1, 2, 4, 8)):
     t0 = time.perf_counter()
     res = refine_trajectory(lambda k: seq.scan(int(k))[:, :6], len(idx), net, RefineConfig(offsets=offsets))

@@ -17,18 +17,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, "benchmarks")
-import refine as bench  # noqa: E402 (benchmarks/refine.py)
-
-import hapose.registration.icp as icp  # noqa: E402
-import hapose.registration.pose_graph as pose_graph  # noqa: E402
-from hapose.eval.metrics import kitti_segment_errors  # noqa: E402
-from hapose.model import ScanSampler, load_model  # noqa: E402
-from hapose.model.checkpoint import model_config, read_bundled_checkpoint  # noqa: E402
-from hapose.pipelines.predict import stored_rows  # noqa: E402
-from hapose.registration.refine import RefineConfig, refine_trajectory  # noqa: E402
-from hapose.store import PoseStore  # noqa: E402
-from hapose.trajectories import velo_to_kitti_camera  # noqa: E402
+import hapose.registration.icp as icp
+import hapose.registration.pose_graph as pose_graph
+from hapose.eval.metrics import kitti_segment_errors
+from hapose.model.checkpoint import read_bundled_checkpoint
+from hapose.pipelines.predict import InferenceEngine
+from hapose.registration.refine import RefineConfig, refine_trajectory
+from hapose.store import PoseStore
+from hapose.trajectories import velo_to_kitti_camera
 
 
 def as_returned(T):
@@ -44,10 +40,10 @@ def main() -> None:
     idx = np.arange(int(sys.argv[2]) if len(sys.argv) > 2 else seq.num_scans)
     windows = int(np.ceil((len(idx) - 1) / 9))
     gt = velo_to_kitti_camera(seq.poses_velo[idx], seq.T_cam0_velo)
-    ckpt = read_bundled_checkpoint()[0]
-    mcfg = model_config(ckpt)
-    net, _ = bench.Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window).network(store, "00", idx)
-    with_ground = stored_rows(seq, ps.channels, idx)
+    engine = InferenceEngine(read_bundled_checkpoint())
+    inputs = engine.read(seq, idx, registration_channels=ps.channels, num_workers=0)
+    net = engine.network_trajectory(inputs.samples)
+    with_ground = inputs.registration_rows.__getitem__
     without = lambda k: seq.scan(int(k))[:, :6]  # noqa: E731
     rigid = icp.nearest_rigid, pose_graph.nearest_rigid
     print("| ground | offsets | ICP tolerance | SE(3) projection | t_rel (%) | r_rel (deg/100 m) | s / window |")

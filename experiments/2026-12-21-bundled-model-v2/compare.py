@@ -12,19 +12,17 @@ Windows, errors and the straight-window count are the benchmark's (``_window_err
 """
 
 import sys
+from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, "benchmarks")
-import refine as bench  # noqa: E402 (benchmarks/refine.py)
-
-from hapose.model import ScanSampler, load_model, read_checkpoint  # noqa: E402
-from hapose.model.checkpoint import model_config  # noqa: E402
-from hapose.pipelines.predict import predict_windows, read_scan_samples  # noqa: E402
-from hapose.store import PoseStore  # noqa: E402
-from hapose.trajectories import stitch_chain  # noqa: E402
+from hapose.eval.protocol import window_errors
+from hapose.model import ScanSampler, read_checkpoint
+from hapose.pipelines.predict import predict_windows, read_sequence
+from hapose.store import PoseStore
+from hapose.trajectories import stitch_chain
 
 PASSES = (1, 2)
 
@@ -42,8 +40,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for name, path in models.items():
         ckpt = read_checkpoint(path)
-        mcfg = model_config(ckpt)
-        model, sampler, W = load_model(ckpt), ScanSampler(mcfg), mcfg.window
+        model, sampler, W = ckpt.load_model(), ScanSampler(ckpt.model_config), ckpt.model_config.window
         for key, (store, names) in data.items():
             ps = PoseStore(store)
             for stride in (1, 2, 3, 4):
@@ -53,12 +50,11 @@ def main() -> None:
                     idx = np.arange(0, seq.num_scans, stride)
                     gt = seq.poses_velo[idx]
                     gt = np.linalg.solve(gt[0], gt)
-                    samples = read_scan_samples(str(store), seq_name, idx, sampler, samples=max(PASSES) // 2,
-                                                num_workers=0)
+                    samples = read_sequence(seq, idx, sampler, samples=max(PASSES) // 2, num_workers=0).samples
                     for p in PASSES:
                         starts, outs = predict_windows(model, samples, W, W - 1, passes=p)
-                        errors[p][seq_name] = bench._window_errors(stitch_chain(len(idx), starts, outs), gt,
-                                                                   seq.T_cam0_velo, W)
+                        errors[p][seq_name] = [astuple(e) for e in window_errors(
+                            stitch_chain(len(idx), starts, outs), gt, seq.T_cam0_velo, W)]
                 for p, per_seq in errors.items():
                     e = np.array([row for rows in per_seq.values() for row in rows])
                     straight = e[:, 2] > 0

@@ -8,19 +8,17 @@ Run from the repository root: ``python experiments/2026-12-21-bundled-model-v2/s
 """
 
 import sys
+from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, "benchmarks")
-import refine as bench  # noqa: E402 (benchmarks/refine.py)
-
-from hapose.model import ScanSampler, load_model  # noqa: E402
-from hapose.model.checkpoint import model_config, read_bundled_checkpoint  # noqa: E402
-from hapose.pipelines.predict import stored_rows  # noqa: E402
-from hapose.registration.refine import RefineConfig, refine_trajectory  # noqa: E402
-from hapose.store import PoseStore  # noqa: E402
+from hapose.eval.protocol import window_errors
+from hapose.model.checkpoint import read_bundled_checkpoint
+from hapose.pipelines.predict import InferenceEngine
+from hapose.registration.refine import RefineConfig
+from hapose.store import PoseStore
 
 VARIANTS = {"default": {}, "offsets+3": {"offsets": (1, 2, 3, 4, 10, 20, 40)}, "far1.0": {"far_distance": 1.0},
             "iters60": {"max_iterations": 60, "tolerance": 1e-6}}
@@ -28,9 +26,7 @@ VARIANTS = {"default": {}, "offsets+3": {"offsets": (1, 2, 3, 4, 10, 20, 40)}, "
 
 def main() -> None:
     torch.set_num_threads(1)
-    ckpt = read_bundled_checkpoint()[0]
-    mcfg = model_config(ckpt)
-    run = bench.Runner(load_model(ckpt), ScanSampler(mcfg), mcfg.window)
+    engine = InferenceEngine(read_bundled_checkpoint())
     store = Path(sys.argv[1]) / "kitti.zarr"
     ps = PoseStore(store)
     for stride in (1, 3, 4):
@@ -41,10 +37,10 @@ def main() -> None:
                 idx = np.arange(0, seq.num_scans, stride)
                 gt = seq.poses_velo[idx]
                 gt = np.linalg.solve(gt[0], gt)
-                net, _ = run.network(store, seq_name, idx)
-                res = refine_trajectory(stored_rows(seq, ps.channels, idx), len(idx), net,
-                                        RefineConfig(threads=1, **update), seed="poses")
-                rows += bench._window_errors(res.poses_velo, gt, seq.T_cam0_velo, run.window)
+                inputs = engine.read(seq, idx, registration_channels=ps.channels, num_workers=0)
+                net = engine.network_trajectory(inputs.samples)
+                res = engine.refine(inputs.registration_rows, net, config=RefineConfig(threads=1, **update))
+                rows += [astuple(e) for e in window_errors(res.poses_velo, gt, seq.T_cam0_velo, engine.window)]
             e = np.array(rows)
             print(stride, name, f"{e[:, 0].mean():.4f} {e[:, 1].mean():.5f}", np.round(e[:, 1], 5), flush=True)
 

@@ -10,19 +10,18 @@ untimed warm-up pass.
 
 import sys
 import time
+from dataclasses import astuple
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, "benchmarks")
-import refine as bench  # noqa: E402 (benchmarks/refine.py)
-
-from hapose.model import ScanSampler, load_model  # noqa: E402
-from hapose.model.checkpoint import model_config, read_bundled_checkpoint  # noqa: E402
-from hapose.pipelines.predict import predict_windows, read_scan_samples  # noqa: E402
-from hapose.store import PoseStore  # noqa: E402
-from hapose.trajectories import stitch_chain  # noqa: E402
+from hapose.eval.protocol import window_errors
+from hapose.model import ScanSampler
+from hapose.model.checkpoint import read_bundled_checkpoint
+from hapose.pipelines.predict import predict_windows, read_sequence
+from hapose.store import PoseStore
+from hapose.trajectories import stitch_chain
 
 PASSES = (1, 2, 4, 8)
 
@@ -30,11 +29,10 @@ PASSES = (1, 2, 4, 8)
 def main() -> None:
     torch.set_num_threads(2)
     work = Path(sys.argv[1])
-    ckpt = read_bundled_checkpoint()[0]
-    mcfg = model_config(ckpt)
-    model, sampler, W = load_model(ckpt), ScanSampler(mcfg), mcfg.window
+    ckpt = read_bundled_checkpoint()
+    model, sampler, W = ckpt.load_model(), ScanSampler(ckpt.model_config), ckpt.model_config.window
     data = {"real": (work / "kitti.zarr", ["03", "05", "07"]), "sim": (work / "sim.zarr", ["00", "01", "02", "03"])}
-    warm = read_scan_samples(str(data["real"][0]), "03", np.arange(10), sampler, num_workers=0)
+    warm = read_sequence(PoseStore(data["real"][0]).sequence("03"), np.arange(10), sampler, num_workers=0).samples
     predict_windows(model, warm, W, W - 1)
     print("| data | stride | passes | windows | APE t (m) | APE r (rad) | straight, r > identity's | s / window |")
     print("|---|---|---|---|---|---|---|---|")
@@ -47,14 +45,14 @@ def main() -> None:
                 idx = np.arange(0, seq.num_scans, stride)
                 gt = seq.poses_velo[idx]
                 gt = np.linalg.solve(gt[0], gt)
-                samples = read_scan_samples(str(store), name, idx, sampler, samples=max(PASSES) // 2, num_workers=0)
+                samples = read_sequence(seq, idx, sampler, samples=max(PASSES) // 2, num_workers=0).samples
                 for p in PASSES:
                     t = time.perf_counter()
                     starts, outs = predict_windows(model, samples, W, W - 1, passes=p)
                     acc[p]["seconds"] += time.perf_counter() - t
                     acc[p]["windows"] += len(starts)
-                    acc[p]["errors"] += bench._window_errors(stitch_chain(len(idx), starts, outs), gt,
-                                                             seq.T_cam0_velo, W)
+                    acc[p]["errors"] += [astuple(e) for e in window_errors(stitch_chain(len(idx), starts, outs), gt,
+                                                                           seq.T_cam0_velo, W)]
             for p, a in acc.items():
                 e = np.array(a["errors"])
                 straight = e[:, 2] > 0

@@ -21,12 +21,11 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from hapose.model import load_model, read_checkpoint
-from hapose.model.checkpoint import model_config
+from hapose.eval.protocol import is_turning
+from hapose.model import read_checkpoint
 from hapose.model.loss import LossConfig, pose_loss
 from hapose.pipelines.train import WindowDataset, WindowSpec
 from hapose.pipelines.train.data import collate
-from hapose.pipelines.train.validation import is_turning
 from hapose.store import PoseStore
 
 LOSS = LossConfig(beta=100.0)
@@ -74,8 +73,8 @@ def main() -> None:
     torch.manual_seed(0)
     ckpt_path, store, seqs, steps = sys.argv[1], sys.argv[2], sys.argv[3].split(","), int(sys.argv[4])
     ckpt = read_checkpoint(ckpt_path)
-    mcfg = model_config(ckpt)
-    model = load_model(ckpt)
+    mcfg = ckpt.model_config
+    model = ckpt.load_model()
     ps = PoseStore(store)
     specs = [WindowSpec(q, s, 1, mcfg.window) for q in seqs for s in range(ps.sequence(q).num_scans - mcfg.window + 1)]
     ds = WindowDataset(store, seqs, mcfg, specs=specs, seed=0)

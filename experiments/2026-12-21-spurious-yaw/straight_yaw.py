@@ -21,11 +21,9 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from hapose.eval.protocol import evenly_spaced_windows
-from hapose.model import ScanSampler, load_model, read_checkpoint
-from hapose.model.checkpoint import model_config
-from hapose.pipelines.predict import predict_windows, read_scan_samples
-from hapose.pipelines.train.validation import is_turning
+from hapose.eval.protocol import evenly_spaced_windows, is_turning
+from hapose.model import ScanSampler, read_checkpoint
+from hapose.pipelines.predict import predict_windows, read_sequence
 from hapose.store import PoseStore
 from hapose.trajectories import stitch_chain
 
@@ -41,7 +39,7 @@ def window_rows(model, sampler, W: int, store: str, names: list[str]) -> list[di
         seq = ps.sequence(name)
         idx = np.arange(seq.num_scans)
         gt = np.linalg.solve(seq.poses_velo[0], seq.poses_velo)
-        samples = read_scan_samples(store, name, idx, sampler, samples=1, num_workers=0)
+        samples = read_sequence(seq, idx, sampler, num_workers=0).samples
         starts, outs = predict_windows(model, samples, W, W - 1, passes=1)
         est = stitch_chain(len(idx), starts, outs)
         for s in evenly_spaced_windows(len(gt), W, 100):
@@ -71,8 +69,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, path in models.items():
         ckpt = read_checkpoint(path)
-        mcfg = model_config(ckpt)
-        model, sampler = load_model(ckpt), ScanSampler(mcfg)
+        mcfg = ckpt.model_config
+        model, sampler = ckpt.load_model(), ScanSampler(mcfg)
         for label, (store, names) in data.items():
             rows = window_rows(model, sampler, mcfg.window, store, names)
             st = [r for r in rows if r["straight"]]

@@ -24,15 +24,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-from memorise import train_step  # noqa: E402
-from straight_yaw import window_rows  # noqa: E402
+# python puts this script's folder first on sys.path: its neighbours import as modules
+from memorise import train_step
+from straight_yaw import window_rows
 
-from hapose.model import ScanSampler, load_model, read_checkpoint  # noqa: E402
-from hapose.model.checkpoint import model_config  # noqa: E402
-from hapose.pipelines.train import WindowDataset  # noqa: E402
-from hapose.pipelines.train.config import AugmentConfig  # noqa: E402
-from hapose.pipelines.train.data import collate  # noqa: E402
+from hapose.model import ScanSampler, read_checkpoint
+from hapose.pipelines.train import WindowDataset
+from hapose.pipelines.train.config import AugmentConfig
+from hapose.pipelines.train.data import collate
 
 TRAIN = ["00", "03", "05", *[str(i) for i in range(10, 70)]]
 
@@ -57,17 +56,17 @@ def main() -> None:
         float(sys.argv[5])
     torch.set_num_threads(2)
     ckpt = read_checkpoint(ckpt_path)
-    mcfg = model_config(ckpt)
-    recipe = AugmentConfig.model_validate(ckpt["config"]["train"]["augment"])
+    mcfg = ckpt.model_config
+    recipe = AugmentConfig.model_validate(ckpt.config["train"]["augment"])
     data = {"held-out towns": (str(bench / "sim.zarr"), ["00", "01", "02", "03"]),
             "trained-on towns": (train_store, [str(i) for i in range(10, 20)]),
             "real 03/05/07": (str(bench / "kitti.zarr"), ["03", "05", "07"])}
     header = " | ".join(f"{k}: APE t / r | straight r net / identity, worse | yaw" for k in data)
     print(f"| arm | {header} |", flush=True)
-    print(f"| {Path(ckpt_path).name} | {score(load_model(ckpt), mcfg, data)} |", flush=True)
+    print(f"| {Path(ckpt_path).name} | {score(ckpt.load_model(), mcfg, data)} |", flush=True)
     for frac in (1.0, fraction):
         torch.manual_seed(0)
-        model = load_model(ckpt)
+        model = ckpt.load_model()
         aug = recipe.model_copy(update={"yaw_fraction": frac})
         ds = WindowDataset(train_store, TRAIN, mcfg, augment=aug, length=steps * 4, seed=0)
         opt = torch.optim.Adam(model.parameters(), lr=1e-4)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from hapose.cli.common import handle_errors, setup_logging
+from hapose.cli.common import handle_errors, renamed_option, setup_logging
 
 
 @handle_errors
@@ -17,7 +17,7 @@ def baseline(
         help="The drive: a KITTI odometry root, a folder of .bin/.ply/.pcd scans or a ROS bag (docs/drives.md).",
     ),
     out_dir: Path = typer.Argument(
-        ..., help="Folder for XX.txt (KITTI format; XX.tum with --format tum) and run.json, as 'hapose predict' "
+        ..., help="Folder for XX.txt (KITTI format; XX.tum with --pose-format tum) and run.json, as 'hapose predict' "
         "writes."
     ),
     sequences: str | None = typer.Option(
@@ -46,9 +46,11 @@ def baseline(
     skip_bad_scans: bool = typer.Option(
         False, "--skip-bad-scans", help="Leave broken scans out and interpolate their poses."
     ),
-    pose_format: str = typer.Option(
-        "kitti", "--format", help="kitti (XX.txt) or tum (XX.tum, with times.txt's timestamps); the same poses."
+    pose_format: str | None = typer.Option(
+        None, "--pose-format", help="kitti (XX.txt; default) or tum (XX.tum, with times.txt's timestamps); the same "
+        "poses."
     ),
+    old_format: str | None = typer.Option(None, "--format", hidden=True, help="Deprecated: --pose-format."),
     drive_format: str | None = typer.Option(
         None, "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
     ),
@@ -61,6 +63,8 @@ def baseline(
     from hapose.pipelines.baselines import run_baseline
 
     setup_logging(verbose)
+    pose_format = renamed_option(pose_format, old_format, old="--format", new="--pose-format",
+                                 what="the pose format", default="kitti")
     report = run_baseline(
         method,
         kitti_root,

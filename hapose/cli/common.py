@@ -42,6 +42,23 @@ def handle_errors(fn=None, *, interrupted: str = INTERRUPTED):
     return wrapper
 
 
+def renamed_option(value, old_value, *, old: str, new: str, what: str, default=None):
+    """The value of an option that was renamed: ``new``'s, else the deprecated ``old``'s (with a
+    one-line warning on stderr), else ``default``.
+
+    Raises:
+        ConfigError: both were given, with different values.
+    """
+    from hapose.errors import ConfigError
+
+    if old_value is None:
+        return default if value is None else value
+    typer.secho(f"warning: {old} is deprecated for {what}; use {new}", fg=typer.colors.YELLOW, err=True)
+    if value is not None and value != old_value:
+        raise ConfigError(f"{old} {old_value!r} and {new} {value!r}: give {new} alone")
+    return old_value
+
+
 def storage_option_param():
     """``--storage-option KEY=VALUE`` (repeatable), the same on every command that opens a store."""
     return typer.Option(

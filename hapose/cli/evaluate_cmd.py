@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from hapose.cli.common import handle_errors, setup_logging
+from hapose.cli.common import handle_errors, renamed_option, setup_logging
 
 
 @handle_errors
@@ -28,11 +28,12 @@ def evaluate(
     num_windows: int = typer.Option(
         100, "--num-windows", "-K", help="Windows per sequence, spread evenly (fewer when short)."
     ),
-    pose_format: str = typer.Option(
-        "auto", "--format",
-        help="auto, kitti or tum: which file to read where a folder holds a sequence in both formats (as kiss-icp "
-        "writes); auto reads KITTI.",
+    pose_format: str | None = typer.Option(
+        None, "--pose-format",
+        help="auto (default), kitti or tum: which file to read where a folder holds a sequence in both formats (as "
+        "kiss-icp writes); auto reads KITTI.",
     ),
+    old_format: str | None = typer.Option(None, "--format", hidden=True, help="Deprecated: --pose-format."),
     json_path: Path | None = typer.Option(
         None, "--json", help="Write the full report as JSON to this file; - writes it to stdout (the table to stderr)."
     ),
@@ -44,6 +45,8 @@ def evaluate(
     from hapose.pipelines.evaluate import run_evaluate
 
     setup_logging(verbose)
+    pose_format = renamed_option(pose_format, old_format, old="--format", new="--pose-format",
+                                 what="the pose format", default="auto")
     to_stdout = json_path is not None and str(json_path) == "-"
     report = run_evaluate(
         gt_dir,

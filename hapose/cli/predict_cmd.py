@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from hapose.cli.common import handle_errors, setup_logging, storage_option_param, storage_options
+from hapose.cli.common import handle_errors, renamed_option, setup_logging, storage_option_param, storage_options
 
 
 @handle_errors
@@ -16,7 +16,7 @@ def predict(
         "or a URL (s3://, http(s)://)."
     ),
     out_dir: Path = typer.Argument(
-        ..., help="Folder for XX.txt (KITTI format; XX.tum with --format tum) and run.json."
+        ..., help="Folder for XX.txt (KITTI format; XX.tum with --pose-format tum) and run.json."
     ),
     checkpoint: Path | None = typer.Option(
         None, "--checkpoint", "-c",
@@ -28,13 +28,16 @@ def predict(
     ),
     window: int | None = typer.Option(None, "--window", "-W", help="Scans per window (default: the training window)."),
     stride: int | None = typer.Option(None, "--stride", "-S", help="Scans between window starts (default W-1)."),
-    batch_size: int = typer.Option(16, "--batch-size", "-b", min=1, help="Windows per forward pass."),
-    device: str = typer.Option("auto", "--device", help="cpu, cuda or auto."),
-    stitch: str = typer.Option("chain", "--stitch", help="chain (through shared scans) or graph (fuse overlaps)."),
-    passes: int = typer.Option(
-        1, "--passes",
-        help="Network passes a window, their poses averaged: odd ones mirror the scans left to right, each pair "
-        "reads its own point sample; N times the network's time (docs/prediction.md: what they gain).",
+    batch_size: int | None = typer.Option(None, "--batch-size", "-b", min=1, help="Windows per forward pass "
+                                          "(default 16)."),
+    device: str | None = typer.Option(None, "--device", help="cpu, cuda or auto (default)."),
+    stitch: str | None = typer.Option(
+        None, "--stitch", help="chain (through shared scans; default) or graph (fuse overlaps)."
+    ),
+    passes: int | None = typer.Option(
+        None, "--passes",
+        help="Network passes a window, their poses averaged (default 1): odd ones mirror the scans left to right, "
+        "each pair reads its own point sample; N times the network's time (docs/prediction.md: what they gain).",
     ),
     allow_config_mismatch: bool = typer.Option(
         False,
@@ -44,36 +47,48 @@ def predict(
     skip_bad_scans: bool = typer.Option(
         False, "--skip-bad-scans", help="Leave damaged scans out (interpolated, listed in run.json) instead of failing."
     ),
-    refine: str = typer.Option(
-        "none", "--refine",
-        help="none (the network alone) or icp (point-to-plane ICP between nearby scans from the network's poses, "
-        "then one pose graph over the drive).",
+    refine: str | None = typer.Option(
+        None, "--refine",
+        help="none (the network alone; default) or icp (point-to-plane ICP between nearby scans from the network's "
+        "poses, then one pose graph over the drive).",
     ),
-    pose_format: str = typer.Option(
-        "kitti", "--format", help="kitti (XX.txt) or tum (XX.tum, with the scans' timestamps); the same poses."
+    config: Path | None = typer.Option(
+        None, "--config",
+        help="YAML with a predict: section (window, stride, batch_size, device, stitch, seed, passes, and refine: "
+        "with the refinement's keys); the options above override it (docs/prediction.md).",
     ),
+    set_options: list[str] | None = typer.Option(
+        None, "--set", metavar="KEY=VALUE",
+        help="One key of the predict section over --config and the options, dotted, the value in YAML "
+        "(refine.max_distance=0.8, refine.offsets=[1,2,4]; a refine key turns the refinement on); repeatable.",
+    ),
+    pose_format: str | None = typer.Option(
+        None, "--pose-format", help="kitti (XX.txt; default) or tum (XX.tum, with the scans' timestamps); the same "
+        "poses."
+    ),
+    old_format: str | None = typer.Option(None, "--format", hidden=True, help="Deprecated: --pose-format."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     storage_option: list[str] | None = storage_option_param(),
 ) -> None:
     """Predict whole-drive trajectories (KITTI or TUM files) from a store (with the bundled model, or --checkpoint)."""
     from hapose.datasets.kitti import parse_sequences
-    from hapose.errors import ConfigError
-    from hapose.pipelines.predict import PredictConfig, run_predict
-    from hapose.registration.refine import RefineConfig
+    from hapose.pipelines.predict import predict_config, run_predict
 
     setup_logging()
     options_of_store = storage_options(storage_option)
-    if refine not in ("none", "icp"):
-        raise ConfigError(f"--refine {refine!r}: expected none or icp")
-    config = PredictConfig(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
-                           passes=passes, refine=RefineConfig() if refine == "icp" else None)
+    pose_format = renamed_option(pose_format, old_format, old="--format", new="--pose-format",
+                                 what="the pose format", default="kitti")
+    given = {"window": window, "stride": stride, "batch_size": batch_size, "device": device, "stitch": stitch,
+             "passes": passes}
+    cfg = predict_config({k: v for k, v in given.items() if v is not None}, refine=refine, config_file=config,
+                         set_options=[item.strip() for item in set_options or []])
     names = parse_sequences(sequences) if sequences is not None else None
     report = run_predict(
         store,
         checkpoint,
         out_dir,
         sequences=names,
-        config=config,
+        config=cfg,
         progress=not quiet,
         allow_config_mismatch=allow_config_mismatch,
         skip_bad_scans=skip_bad_scans,

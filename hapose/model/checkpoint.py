@@ -8,14 +8,19 @@ them), ``set_options`` (the ``hapose train --set`` options of the run that wrote
 before they existed), ``step``, ``model`` (the weights), ``ema`` (the weights' moving average,
 or None) and the trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rng``).
 
-Version 1 (before the model config had sections) held a flat ``model`` config; reading
-translates it (:func:`hapose.model.config.from_flat_config`), and its weights load as they are.
+:func:`read_checkpoint` gives a :class:`Checkpoint`: the fields prediction and the API read, typed,
+and the whole dict (``state``) for the trainer that resumes from it. Version 1 (before the model
+config had sections) held a flat ``model`` config; reading translates it
+(:func:`hapose.model.config.from_flat_config`), and its weights load as they are.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
@@ -23,14 +28,106 @@ from hapose.config import validation_error
 from hapose.errors import CheckpointError, CheckpointNotFoundError
 from hapose.model.config import ModelConfig, from_flat_config
 
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
+    from hapose.model.network import HAPoseNet
+
 FORMAT = "hapose-checkpoint"
 FORMAT_VERSION = 2
 # The model that ships inside the package (docs/model_card.md); hapose predict's default.
 BUNDLED_NAME = "hapose-cpu-v1.pt"
 
 
-def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
-    """A checkpoint file's dict, its config in the current form.
+@dataclass(frozen=True)
+class Checkpoint:
+    """A checkpoint read by :func:`read_checkpoint` or :func:`read_bundled_checkpoint`.
+
+    Attributes:
+        state: the file's dict, its config in the current form (the trainer resumes from it).
+        source: what ``run.json`` records as its origin: the path as given, or
+            ``bundled:hapose-cpu-v1.pt``.
+        label: how messages name it: the path, or ``the bundled model hapose-cpu-v1.pt``.
+        sha256: the file's ``sha256:...`` digest (:func:`file_sha256`).
+    """
+
+    state: dict[str, Any]
+    source: str
+    label: str
+    sha256: str
+
+    @property
+    def model_config(self) -> ModelConfig:
+        """The network's config."""
+        return ModelConfig.model_validate(self.state["config"]["model"])
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The run's resolved config: its ``model`` and ``train`` sections, as JSON values."""
+        return dict(self.state["config"])
+
+    @property
+    def step(self) -> int:
+        """The training step it was written at."""
+        return int(self.state["step"])
+
+    @property
+    def store_fingerprint(self) -> str:
+        """The fingerprint of the store it was trained on."""
+        return str(self.state["store_fingerprint"])
+
+    @property
+    def preprocess_config(self) -> dict[str, Any] | None:
+        """The training store's preprocessing config; None for a checkpoint older than its record."""
+        cfg = self.state.get("preprocess_config")
+        return None if cfg is None else dict(cfg)
+
+    @property
+    def channels(self) -> list[str]:
+        """The training store's channels; empty for a checkpoint older than their record."""
+        return list(self.state.get("channels", []))
+
+    @property
+    def set_options(self) -> list[str]:
+        """The ``hapose train --set`` options of the run that wrote it (empty before they were kept)."""
+        return list(self.state.get("set_options") or [])
+
+    @property
+    def inference_weights(self) -> dict[str, Any]:
+        """The state dict to predict with: the moving average when the run kept one, else the raw
+        weights."""
+        ema = self.state.get("ema")
+        if not ema:
+            return dict(self.state["model"])
+        # AveragedModel keeps the network under "module." plus its own update counter.
+        return {k[len("module."):]: v for k, v in ema.items() if k.startswith("module.")}
+
+    def load_model(self, device: str = "cpu") -> HAPoseNet:
+        """The network, its inference weights in place, in eval mode."""
+        from hapose.model.network import HAPoseNet
+
+        model = HAPoseNet(self.model_config).to(device)
+        model.load_state_dict(self.inference_weights)
+        return model.eval()
+
+
+def file_sha256(path: str | Path) -> str:
+    """A file's ``sha256:...`` digest, read a MiB at a time."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
+
+
+def read_checkpoint(path: str | Path, device: str = "cpu", *, source: str | None = None,
+                    label: str | None = None) -> Checkpoint:
+    """A checkpoint file, its config in the current form.
+
+    Args:
+        path: the file.
+        device: where its tensors are mapped.
+        source, label: its origin and its name in messages (:class:`Checkpoint`); default the path.
 
     Raises:
         CheckpointNotFoundError: no file at ``path``.
@@ -39,7 +136,7 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     """
     import torch
 
-    path = Path(path)
+    given, path = str(path), Path(path)
     if not path.exists():
         raise CheckpointNotFoundError(f"{path} does not exist; expected a checkpoint written by 'hapose train'")
     if not path.is_file():
@@ -62,23 +159,22 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
         ModelConfig.model_validate(ckpt["config"]["model"])
     except ValidationError as exc:
         raise CheckpointError(str(validation_error(f"{path}: model config", exc))) from None
-    return ckpt
+    return Checkpoint(ckpt, given if source is None else source, given if label is None else label, file_sha256(path))
 
 
-def bundled_checkpoint():
+def bundled_checkpoint() -> Traversable:
     """The bundled model's file, as an :mod:`importlib.resources` resource of ``hapose.model``."""
     from importlib.resources import files
 
     return files("hapose.model").joinpath("pretrained", BUNDLED_NAME)
 
 
-def read_bundled_checkpoint(device: str = "cpu") -> tuple[dict, str]:
-    """The bundled model's checkpoint dict and its file's ``sha256:...`` digest.
+def read_bundled_checkpoint(device: str = "cpu") -> Checkpoint:
+    """The bundled model's checkpoint (docs/model_card.md).
 
     Raises:
         CheckpointNotFoundError: this install of hapose lacks the file.
     """
-    import hashlib
     from importlib.resources import as_file
 
     res = bundled_checkpoint()
@@ -88,9 +184,13 @@ def read_bundled_checkpoint(device: str = "cpu") -> tuple[dict, str]:
             "or pass --checkpoint FILE"
         )
     with as_file(res) as path:
-        ckpt = read_checkpoint(path, device)
-        digest = "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    return ckpt, digest
+        return read_checkpoint(path, device, source=f"bundled:{BUNDLED_NAME}",
+                               label=f"the bundled model {BUNDLED_NAME}")
+
+
+def load_checkpoint(path: str | Path | None, device: str = "cpu") -> Checkpoint:
+    """``path``'s checkpoint (:func:`read_checkpoint`), or the bundled model's for None."""
+    return read_bundled_checkpoint(device) if path is None else read_checkpoint(path, device)
 
 
 def export_for_inference(src: str | Path, dst: str | Path) -> Path:
@@ -99,12 +199,12 @@ def export_for_inference(src: str | Path, dst: str | Path) -> Path:
     step. What ships as the bundled model; ``hapose train --resume`` cannot continue from it."""
     ckpt = read_checkpoint(src)
     keep = ("hapose_version", "config", "store_fingerprint", "preprocess_config", "channels", "step")
-    state = {k: ckpt[k] for k in keep if k in ckpt}
-    state.update(model={k: v.clone() for k, v in inference_weights(ckpt).items()}, ema=None, inference_only=True)
+    state = {k: ckpt.state[k] for k in keep if k in ckpt.state}
+    state.update(model={k: v.clone() for k, v in ckpt.inference_weights.items()}, ema=None, inference_only=True)
     return write_checkpoint(dst, state)
 
 
-def write_checkpoint(path: str | Path, state: dict) -> Path:
+def write_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     """Write a checkpoint atomically (a temporary file renamed over ``path``), stamped with the
     format and its version."""
     import torch
@@ -114,28 +214,3 @@ def write_checkpoint(path: str | Path, state: dict) -> Path:
     torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **state}, tmp)
     os.replace(tmp, path)
     return path
-
-
-def model_config(ckpt: dict) -> ModelConfig:
-    """The network config of a checkpoint read by :func:`read_checkpoint`."""
-    return ModelConfig.model_validate(ckpt["config"]["model"])
-
-
-def inference_weights(ckpt: dict) -> dict:
-    """The state dict to predict with: the moving average when the run kept one, else the raw
-    weights."""
-    ema = ckpt.get("ema")
-    if not ema:
-        return ckpt["model"]
-    # AveragedModel keeps the network under "module." plus its own update counter.
-    return {k[len("module."):]: v for k, v in ema.items() if k.startswith("module.")}
-
-
-def load_model(ckpt: dict, device: str = "cpu"):
-    """The network of a checkpoint read by :func:`read_checkpoint`, its inference weights in
-    place, in eval mode."""
-    from hapose.model.network import HAPoseNet
-
-    model = HAPoseNet(model_config(ckpt)).to(device)
-    model.load_state_dict(inference_weights(ckpt))
-    return model.eval()

@@ -157,6 +157,14 @@ class PreprocessConfig(StrictModel):
     padding: PaddingConfig = PaddingConfig()
     store: StoreLayoutConfig = StoreLayoutConfig()
 
+    def for_drive(self, kitti_correction: bool) -> PreprocessConfig:
+        """The steps a drive's scans go through: this config, without KITTI's vertical-angle fix
+        for a drive that is not KITTI's own HDL-64 data (``kitti_correction`` false)."""
+        if kitti_correction or not self.correction.kitti_vertical_angle:
+            return self
+        correction = self.correction.model_copy(update={"kitti_vertical_angle": False})
+        return self.model_copy(update={"correction": correction})
+
 
 def load_preprocess_config(name_or_path: str = "fast") -> PreprocessConfig:
     """Read the ``preprocess`` section of a preset (``paper``, ``fast``) or YAML file.

@@ -5,8 +5,8 @@ beside the points included) and an initial trajectory (the network's stitched wi
 identity), refinement
 
 1. registers every consecutive pair ``(i, i + 1)`` with point-to-plane ICP, seeded by the
-   initial trajectory's relative pose (``seed="poses"``), or sequentially by the previous
-   refined step (``seed="constant-velocity"``);
+   initial trajectory's relative pose (``init="poses"``), or sequentially by the previous
+   refined step (``init="constant-velocity"``);
 2. registers the pairs further apart (``offsets``: by default 2, 4, 10, 20 and 40 scans
    apart), seeded by composing the refined consecutive steps between them, which are closer
    than any initial guess; they are what holds a long drive's drift down, as a local map does
@@ -43,7 +43,8 @@ from hapose.registration.pose_graph import PoseEdge, optimize_pose_graph, skew
 
 logger = logging.getLogger(__name__)
 
-Seed = Literal["poses", "constant-velocity"]
+#: Where the consecutive pairs' initial guesses come from.
+Init = Literal["poses", "constant-velocity"]
 
 
 class RefineConfig(StrictModel):
@@ -151,23 +152,23 @@ class _Clouds:
 
 
 def refine_trajectory(
-    load_scan: Callable[[int], np.ndarray],
+    load_rows: Callable[[int], np.ndarray],
     num_scans: int,
     init_poses: np.ndarray | None,
     config: RefineConfig | None = None,
     *,
-    seed: Seed = "poses",
+    init: Init = "poses",
     on_pairs: Callable[[int], None] | None = None,
 ) -> RefineResult:
     """Refine a drive's trajectory; see the module docstring.
 
     Args:
-        load_scan: ``load_scan(i)`` -> scan i's rows ``(N, >=6)`` x y z nx ny nz ... (LiDAR frame).
+        load_rows: ``load_rows(i)`` -> scan i's rows ``(N, >=6)`` x y z nx ny nz ... (LiDAR frame).
         num_scans: F.
-        init_poses: ``(F, 4, 4)`` ``T_velo0_veloi``, the initial trajectory (``seed="poses"``);
-            ignored with ``seed="constant-velocity"``.
+        init_poses: ``(F, 4, 4)`` ``T_velo0_veloi``, the initial trajectory (``init="poses"``);
+            ignored with ``init="constant-velocity"``.
         config: the settings (default :class:`RefineConfig`).
-        seed: where the consecutive pairs' guesses come from.
+        init: where the consecutive pairs' guesses come from.
         on_pairs: optional ``callback(n)`` after each block of registered pairs.
 
     Returns:
@@ -178,20 +179,20 @@ def refine_trajectory(
     F = int(num_scans)
     if F < 2:
         return RefineResult(np.eye(4)[None].repeat(max(F, 1), 0), [], 0.0)
-    if seed == "poses":
+    if init == "poses":
         if init_poses is None or len(init_poses) != F:
-            raise ValueError(f"seed 'poses' needs init_poses of shape ({F}, 4, 4)")
-        init = np.asarray(init_poses, dtype=np.float64)
-        guesses = np.array([inverse(init[i]) @ init[i + 1] for i in range(F - 1)])
-    elif seed == "constant-velocity":
+            raise ValueError(f"init 'poses' needs init_poses of shape ({F}, 4, 4)")
+        T_init = np.asarray(init_poses, dtype=np.float64)
+        guesses = np.array([inverse(T_init[i]) @ T_init[i + 1] for i in range(F - 1)])
+    elif init == "constant-velocity":
         guesses = None
     else:
-        raise ValueError(f"seed {seed!r}: expected poses or constant-velocity")
+        raise ValueError(f"init {init!r}: expected poses or constant-velocity")
     threads = config.threads or os.cpu_count() or 1
     kw = dict(max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
               min_correspondences=config.min_correspondences, tolerance=config.tolerance,
               max_correction=(config.max_correction_m, config.max_correction_rad))
-    clouds = _Clouds(load_scan)
+    clouds = _Clouds(load_rows)
     steps: list[PairResult] = []
     far: list[PairResult] = []
     d_max = max(config.offsets)

@@ -7,7 +7,7 @@ Sequence ``XX`` (two digits) of a folder is one of
   and what hapose writes by default), ``XX.kitti`` (evo's ``--save_as_kitti``),
   ``XX_poses_kitti.txt`` (kiss-icp's);
 * TUM (``timestamp tx ty tz qx qy qz qw``, :mod:`~hapose.trajectories.tum_format`): ``XX.tum``
-  (evo's ``--save_as_tum``, and what hapose writes with ``--format tum``), ``XX_poses_tum.txt``
+  (evo's ``--save_as_tum``, and what hapose writes with ``--pose-format tum``), ``XX_poses_tum.txt``
   (kiss-icp's).
 
 Where a folder holds a sequence in several files (kiss-icp writes both of its own), the format
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -28,7 +29,8 @@ from hapose.trajectories.kitti_format import read_kitti_poses
 from hapose.trajectories.tum_format import read_tum_poses
 
 #: The formats hapose writes and reads.
-FORMATS = ("kitti", "tum")
+PoseFormat = Literal["kitti", "tum"]
+FORMATS: tuple[str, ...] = get_args(PoseFormat)
 #: Per format, the names of sequence XX's file in order of preference; the first is what hapose writes.
 NAMES = {
     "kitti": ("{}.txt", "{}.kitti", "{}_poses_kitti.txt"),
@@ -45,12 +47,12 @@ def check_format(pose_format: str, *, auto: bool = False) -> str:
     """``pose_format`` when it is a format (or ``auto``, where ``auto`` is allowed).
 
     Raises:
-        ConfigError: ``--format 'x': expected kitti or tum`` (``auto, kitti or tum``).
+        ConfigError: ``--pose-format 'x': expected kitti or tum`` (``auto, kitti or tum``).
     """
     allowed = ("auto", *FORMATS) if auto else FORMATS
     if pose_format not in allowed:
         expected = ", ".join(allowed[:-1]) + " or " + allowed[-1]
-        raise ConfigError(f"--format {pose_format!r}: expected {expected}")
+        raise ConfigError(f"--pose-format {pose_format!r}: expected {expected}")
     return pose_format
 
 

@@ -218,7 +218,7 @@ def test_format_tum_writes_xx_tum_with_the_scan_times(kitti_tree, tmp_path):
     root = kitti_tree(num_scans=4)
     kitti, tum = tmp_path / "kitti", tmp_path / "tum"
     assert invoke("baseline", "kiss-icp", root, kitti, "--workers", 1, "-q").exit_code == 0
-    r = invoke("baseline", "kiss-icp", root, tum, "--format", "tum", "--workers", 1, "-q")
+    r = invoke("baseline", "kiss-icp", root, tum, "--pose-format", "tum", "--workers", 1, "-q")
     assert r.exit_code == 0, r.output
     assert r.stdout.splitlines()[0].endswith(f" s/window -> {tum / '00.tum'}")
     assert sorted(p.name for p in tum.iterdir()) == ["00.tum", "run.json"]
@@ -236,8 +236,8 @@ def test_format_tum_writes_xx_tum_with_the_scan_times(kitti_tree, tmp_path):
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["sequences"][0]["est_path"] == str(tum / "00.tum")
 
-    r = invoke("baseline", "kiss-icp", root, tmp_path / "other", "--format", "csv")
-    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected kitti or tum\n")
+    r = invoke("baseline", "kiss-icp", root, tmp_path / "other", "--pose-format", "csv")
+    assert (r.exit_code, r.stderr) == (2, "error: --pose-format 'csv': expected kitti or tum\n")
     assert not (tmp_path / "other").exists()
 
 

@@ -172,8 +172,11 @@ def test_tum_estimates_and_a_bad_format(dirs, tmp_path):
     assert b["est_path"] == str(tum / "00.tum")
     assert b["windows"]["count"] == 100 and b["windows"]["mean_translation_m"] > 0.01
     assert b["windows"]["mean_translation_m"] == pytest.approx(a["windows"]["mean_translation_m"], rel=1e-9)
+    r = invoke("evaluate", gt, tum, "--pose-format", "csv")
+    assert (r.exit_code, r.stderr) == (2, "error: --pose-format 'csv': expected auto, kitti or tum\n")
     r = invoke("evaluate", gt, tum, "--format", "csv")
-    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected auto, kitti or tum\n")
+    assert (r.exit_code, r.stderr) == (2, "warning: --format is deprecated for the pose format; use --pose-format\n"
+                                          "error: --pose-format 'csv': expected auto, kitti or tum\n")
     (tum / "00.tum").rename(tum / "00.txt")
     r = invoke("evaluate", gt, tum)
     assert r.exit_code == 2

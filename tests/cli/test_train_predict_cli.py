@@ -183,7 +183,7 @@ def test_predict_format_tum(kitti_sample, sample_store, checkpoint, tmp_path):
     r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--quiet")
     assert r.exit_code == 0, r.output
     T_kitti = read_kitti_poses(out / "07.txt")
-    r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--format", "tum",
+    r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--pose-format", "tum",
                "--quiet")
     assert r.exit_code == 0, r.output
     assert r.stdout.splitlines()[0].endswith(f" -> {out / '07.tum'}")
@@ -209,6 +209,13 @@ def test_predict_format_tum(kitti_sample, sample_store, checkpoint, tmp_path):
 
 
 def test_predict_bad_format(tmp_path):
+    r = invoke("predict", tmp_path / "nostore", tmp_path / "pred", "--pose-format", "csv", "--quiet")
+    assert (r.exit_code, r.stderr) == (2, "error: --pose-format 'csv': expected kitti or tum\n")
+    # the old name still works, with one line saying so
     r = invoke("predict", tmp_path / "nostore", tmp_path / "pred", "--format", "csv", "--quiet")
-    assert (r.exit_code, r.stderr) == (2, "error: --format 'csv': expected kitti or tum\n")
+    assert (r.exit_code, r.stderr) == (2, "warning: --format is deprecated for the pose format; use --pose-format\n"
+                                          "error: --pose-format 'csv': expected kitti or tum\n")
+    r = invoke("predict", tmp_path / "nostore", tmp_path / "pred", "--format", "tum", "--pose-format", "kitti")
+    assert (r.exit_code, r.stderr.splitlines()[-1]) == (
+        2, "error: --format 'tum' and --pose-format 'kitti': give --pose-format alone")
     assert not (tmp_path / "pred").exists()

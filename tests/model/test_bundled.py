@@ -3,13 +3,15 @@ with it on the real sample (07 was held out of its training) and on a simulated 
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import pytest
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
-from hapose.model.checkpoint import BUNDLED_NAME, bundled_checkpoint, model_config, read_bundled_checkpoint
+from hapose.model import ModelConfig
+from hapose.model.checkpoint import BUNDLED_NAME, bundled_checkpoint, read_bundled_checkpoint
 
 runner = CliRunner()
 
@@ -25,16 +27,17 @@ def test_the_bundled_model_ships_small_and_records_its_training():
     res = bundled_checkpoint()
     assert res.is_file()
     assert len(res.read_bytes()) < 20 * 2**20
-    ckpt, digest = read_bundled_checkpoint()
-    assert digest.startswith("sha256:") and len(digest) == 7 + 64
-    assert ckpt["inference_only"] is True and ckpt["ema"] is None and "optimizer" not in ckpt
+    ckpt = read_bundled_checkpoint()
+    assert ckpt.sha256 == "sha256:" + hashlib.sha256(res.read_bytes()).hexdigest()
+    assert (ckpt.source, ckpt.label) == (f"bundled:{BUNDLED_NAME}", f"the bundled model {BUNDLED_NAME}")
+    assert ckpt.state["inference_only"] is True and ckpt.state["ema"] is None and "optimizer" not in ckpt.state
     # the cpu preset's network, trained on stores of the default preprocessing preset
-    assert model_config(ckpt).model_dump() == model_config(
-        {"config": {"model": load_yaml_mapping(PRESET_DIR / "cpu.yaml")["model"]}}).model_dump()
-    assert preset_for(ckpt["preprocess_config"]) == "fast"
+    assert ckpt.model_config.model_dump() == ModelConfig.model_validate(
+        load_yaml_mapping(PRESET_DIR / "cpu.yaml")["model"]).model_dump()
+    assert preset_for(ckpt.preprocess_config) == "fast"
     fast = load_yaml_mapping(PRESET_DIR / "fast.yaml")["preprocess"]
-    assert not model_input_differences(ckpt["preprocess_config"], fast)
-    assert ckpt["channels"] == ["x", "y", "z", "nx", "ny", "nz", "reflectance"]
+    assert not model_input_differences(ckpt.preprocess_config, fast)
+    assert ckpt.channels == ["x", "y", "z", "nx", "ny", "nz", "reflectance"]
 
 
 @pytest.mark.kitti
@@ -49,7 +52,7 @@ def test_predict_with_the_bundled_model_then_refined(sample_store, tmp_path):
     assert r.exit_code == 0, r.output
     run = json.loads((tmp_path / "icp" / "run.json").read_text())
     assert run["checkpoint"] == f"bundled:{BUNDLED_NAME}"
-    assert run["checkpoint_sha256"] == read_bundled_checkpoint()[1]
+    assert run["checkpoint_sha256"] == read_bundled_checkpoint().sha256
     assert run["preprocess_check"] == "same"
     seq = PoseStore(sample_store).sequence("07")
     gt = velo_to_kitti_camera(seq.poses_velo, seq.T_cam0_velo)

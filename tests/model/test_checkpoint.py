@@ -3,6 +3,7 @@ versions (tests/data/legacy_checkpoints, made by the trainer of commit aa1fc9e).
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +11,8 @@ import pytest
 import torch
 
 from hapose.errors import CheckpointError, CheckpointNotFoundError, HaposeError
-from hapose.model import HAPoseNet, ModelConfig, load_model, read_checkpoint, write_checkpoint
-from hapose.model.checkpoint import FORMAT_VERSION, model_config
+from hapose.model import HAPoseNet, ModelConfig, read_checkpoint, write_checkpoint
+from hapose.model.checkpoint import FORMAT_VERSION, file_sha256
 from hapose.model.config import from_flat_config, is_flat_config
 
 LEGACY = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints"
@@ -19,15 +20,15 @@ LEGACY = Path(__file__).resolve().parents[1] / "data" / "legacy_checkpoints"
 
 def test_legacy_checkpoints_load_with_their_options_in_sections():
     cpu = read_checkpoint(LEGACY / "cpu_like.pt")
-    assert cpu["format_version"] == FORMAT_VERSION and cpu["step"] == 3
-    cfg = model_config(cpu)
+    assert cpu.state["format_version"] == FORMAT_VERSION and cpu.step == 3
+    cfg = cpu.model_config
     assert (cfg.sampling.num_points, cfg.sampling.method, cfg.sampling.voxel) == (64, "voxel", 2.0)
     assert (cfg.encoder.k, cfg.encoder.channels, cfg.decoder.hidden) == (8, (16, 16), (32, 16))
     ext = cfg.extensions
     assert (ext.cross_scan.reference, ext.cross_scan.k, ext.cross_scan.channels, ext.cross_scan.reference_points) == (
         "previous", 4, 8, 256)
     assert ext.mean_pool and ext.decoder_steps == "incremental" and ext.decoder_difference is None
-    other = model_config(read_checkpoint(LEGACY / "variants.pt"))
+    other = read_checkpoint(LEGACY / "variants.pt").model_config
     assert (other.sampling.method, other.sampling.pool, other.sampling.max_range) == ("farthest", 2, 30.0)
     assert other.encoder.use_reflectance and other.in_channels == 7
     assert (other.attention.top_s, other.attention.scan_attention, other.attention.dropout) == (2, "full", 0.1)
@@ -173,9 +174,12 @@ def test_a_written_checkpoint_reads_back(tmp_path):
     )
     assert not (tmp_path / "a.pt.tmp").exists()
     ckpt = read_checkpoint(path)
-    assert ckpt["format"] == "hapose-checkpoint" and ckpt["format_version"] == FORMAT_VERSION
+    assert ckpt.state["format"] == "hapose-checkpoint" and ckpt.state["format_version"] == FORMAT_VERSION
+    assert (ckpt.step, ckpt.source, ckpt.label, ckpt.sha256) == (7, str(path), str(path), file_sha256(path))
+    assert ckpt.sha256 == "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+    assert (ckpt.preprocess_config, ckpt.channels, ckpt.set_options) == (None, [], [])
     x = torch.randn(1, 3, 32, 6)
-    torch.testing.assert_close(load_model(ckpt)(x), net.eval()(x))
+    torch.testing.assert_close(ckpt.load_model()(x), net.eval()(x))
 
 
 def test_checkpoint_errors(tmp_path):

@@ -156,7 +156,7 @@ def test_tum_gt_against_kitti_estimate_and_the_format_preference(tmp_path):
     assert ratio == pytest.approx(2.0, rel=1e-3)
     with pytest.raises(ConfigError) as exc:
         run_evaluate(tmp_path / "gt", tmp_path / "est", pose_format="csv")
-    assert str(exc.value) == "--format 'csv': expected auto, kitti or tum"
+    assert str(exc.value) == "--pose-format 'csv': expected auto, kitti or tum"
 
 
 def test_tum_timestamps_must_agree(tmp_path):

@@ -56,14 +56,15 @@ def test_workers_stop_when_the_loop_raises_while_its_iterator_is_still_held(new_
 @pytest.mark.kitti
 def test_a_damaged_scan_leaves_no_reader_process(sample_store, tmp_path, new_children):
     from hapose.model import ModelConfig, ScanSampler
-    from hapose.pipelines.predict import read_sampled_scans
+    from hapose.pipelines.predict import read_sequence
+    from hapose.store import PoseStore
 
     store = tmp_path / "damaged.zarr"
     shutil.copytree(sample_store, store)
     (store / "03" / "points" / "c" / "1" / "0" / "0").unlink()  # scans 4-7
     sampler = ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 64}}))
     with pytest.raises(DamagedScanError) as exc:
-        read_sampled_scans(str(store), "03", np.arange(10), sampler, num_workers=2)
+        read_sequence(PoseStore(store).sequence("03"), np.arange(10), sampler, num_workers=2)
     assert exc.value.index == 4
     assert new_children() == set()
 

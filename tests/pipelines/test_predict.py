@@ -113,7 +113,6 @@ def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
         ({"stride": 4}, "--stride 4: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
         ({"window": 0}, "--window 0: the checkpoint was trained on windows of 4; use 2 to 4"),
         ({"stride": 0}, "--stride 0: consecutive windows must share a scan; use 1 to 3 for windows of 4"),
-        ({"stitch": "tree"}, "--stitch 'tree': expected chain or graph"),
     ):
         with pytest.raises(ConfigError) as exc:
             run_predict(sample_store, tiny_checkpoint, tmp_path / "p", config=PredictConfig(**options), progress=False)
@@ -133,12 +132,14 @@ def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
 @pytest.mark.kitti
 def test_prediction_samples_within_the_models_range(sample_store):
     from hapose.model import ModelConfig, ScanSampler
-    from hapose.pipelines.predict import read_sampled_scans
+    from hapose.pipelines.predict import read_sequence
+    from hapose.store import PoseStore
 
     idx = np.arange(3)
+    seq = PoseStore(sample_store).sequence("07")
     sampler = lambda **s: ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 64, **s}}))  # noqa: E731
-    whole = read_sampled_scans(str(sample_store), "07", idx, sampler(), num_workers=0).points
-    near = read_sampled_scans(str(sample_store), "07", idx, sampler(max_range=15.0), num_workers=0).points
+    whole = read_sequence(seq, idx, sampler(), num_workers=0).samples[0].points
+    near = read_sequence(seq, idx, sampler(max_range=15.0), num_workers=0).samples[0].points
     assert near.shape == whole.shape == (3, 64, 6)
     r_whole, r_near = np.linalg.norm(whole[..., :3], axis=-1), np.linalg.norm(near[..., :3], axis=-1)
     assert r_near.max() < 15.0 < r_whole.max()
@@ -147,16 +148,17 @@ def test_prediction_samples_within_the_models_range(sample_store):
 @pytest.mark.kitti
 def test_passes_average_mirrored_passes_and_point_samples(sample_store, tiny_checkpoint):
     from hapose.geometry import nearest_rigid
-    from hapose.model import ScanSampler, load_model, read_checkpoint
-    from hapose.model.checkpoint import model_config
+    from hapose.model import ScanSampler, read_checkpoint
     from hapose.model.sampling import MIRROR
-    from hapose.pipelines.predict import predict_windows, read_sampled_scans, read_scan_samples
+    from hapose.pipelines.predict import predict_windows, read_sequence
+    from hapose.store import PoseStore
 
     ckpt = read_checkpoint(tiny_checkpoint)
-    model, sampler = load_model(ckpt), ScanSampler(model_config(ckpt))
+    model, sampler = ckpt.load_model(), ScanSampler(ckpt.model_config)
     idx = np.arange(10)
-    first, second = read_scan_samples(str(sample_store), "07", idx, sampler, samples=2, num_workers=0)
-    one = read_sampled_scans(str(sample_store), "07", idx, sampler, num_workers=0)
+    seq = PoseStore(sample_store).sequence("07")
+    first, second = read_sequence(seq, idx, sampler, samples=2, num_workers=0).samples
+    (one,) = read_sequence(seq, idx, sampler, num_workers=0).samples
     np.testing.assert_array_equal(first.points, one.points)  # sample 0 is the one-pass sample
     assert not np.array_equal(first.points, second.points)
 
@@ -258,3 +260,44 @@ def test_predict_needs_a_complete_sequence(tiny_checkpoint, tmp_path):
         "the same arguments to finish them"
     )
     assert not (tmp_path / "p").exists()
+
+
+def test_predict_config_from_a_file_options_and_set(tmp_path):
+    from pydantic import ValidationError
+
+    from hapose.pipelines.predict import predict_config
+    from hapose.registration.refine import RefineConfig
+
+    assert predict_config() == PredictConfig()
+    (tmp_path / "p.yaml").write_text("predict:\n  stride: 3\n  stitch: graph\n  refine:\n    max_distance: 0.8\n")
+    cfg = predict_config(config_file=tmp_path / "p.yaml")
+    assert (cfg.stride, cfg.stitch, cfg.refine) == (3, "graph", RefineConfig(max_distance=0.8))
+    # the options over the file, --refine keeps the file's refinement settings, --set over both
+    cfg = predict_config({"stride": 2}, refine="icp", config_file=tmp_path / "p.yaml",
+                         set_options=["refine.offsets=[1, 4]", "passes=3"])
+    assert (cfg.stride, cfg.passes) == (2, 3)
+    assert cfg.refine == RefineConfig(max_distance=0.8, offsets=(1, 4))
+    assert predict_config(refine="none", config_file=tmp_path / "p.yaml").refine is None
+    # a refine key turns the refinement on with its defaults for the rest
+    assert predict_config(set_options=["refine.tolerance=1e-5"]).refine == RefineConfig(tolerance=1e-5)
+    assert predict_config(refine="icp").refine == RefineConfig()
+    for kwargs, line in (
+        ({"options": {"stitch": "tree"}}, "--stitch 'tree': expected chain or graph"),
+        ({"refine": "gicp"}, "--refine 'gicp': expected none or icp"),
+        ({"options": {"batch_size": 0}}, "predict options: batch_size: Input should be greater than or equal to 1"),
+        ({"set_options": ["refine.offsets=[2]"]},
+         "--set refine.offsets=[2]: refine.offsets: Value error, offsets are scan distances >= 1 and must include 1 "
+         "(the consecutive pairs)"),
+        ({"set_options": ["refine.radius=2"]},
+         "--set refine.radius=2: unknown key refine.radius; refine has: " + ", ".join(RefineConfig.model_fields)),
+    ):
+        with pytest.raises(ConfigError) as exc:
+            predict_config(**kwargs)
+        assert str(exc.value) == line
+    (tmp_path / "bad.yaml").write_text("predict:\n  windows: 4\n")
+    with pytest.raises(ConfigError) as exc:
+        predict_config(config_file=tmp_path / "bad.yaml")
+    assert str(exc.value) == f"{tmp_path / 'bad.yaml'}: windows: Extra inputs are not permitted"
+    # the section's fixed choices are Literals: pydantic refuses another before any work
+    with pytest.raises(ValidationError):
+        PredictConfig(stitch="tree")

@@ -120,7 +120,7 @@ def test_the_config_yaml_of_a_run_from_before_the_sections_loads_as_its_checkpoi
     from_yaml = load_run_config("cpu", tmp_path / "config.yaml")
     from hapose.pipelines.train import RunConfig
 
-    assert from_yaml == RunConfig.model_validate(read_checkpoint(legacy)["config"])
+    assert from_yaml == RunConfig.model_validate(read_checkpoint(legacy).config)
     assert from_yaml.model.extensions.decoder_difference.scale == 5.0 and from_yaml.model.extensions.mean_pool is False
 
 
@@ -172,9 +172,9 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
     run_train(sample_store, cut, cfg, resume=True, progress=False)
     a = read_checkpoint(full / "checkpoints" / "last.pt")
     b = read_checkpoint(cut / "checkpoints" / "last.pt")
-    assert a["step"] == b["step"] == 4
-    for k in a["model"]:
-        assert torch.equal(a["model"][k], b["model"][k]), k
+    assert a.step == b.step == 4
+    for k in a.state["model"]:
+        assert torch.equal(a.state["model"][k], b.state["model"][k]), k
 
     with pytest.raises(HaposeError) as exc:
         run_train(sample_store, full, cfg, progress=False)
@@ -192,15 +192,13 @@ def test_run_folder_metrics_checkpoints_and_exact_resume(sample_store, tmp_path)
 
 @pytest.mark.kitti
 def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_loads(sample_store, tmp_path):
-    from hapose.model import load_model
-
     d = 0.9
     cfg = tiny(ema_decay=d, checkpoint_every=1)
     run = tmp_path / "ema"
     run_train(sample_store, run, cfg, progress=False)
     steps = [read_checkpoint(run / "checkpoints" / f"step_{s:07d}.pt") for s in (1, 2, 3, 4)]
-    w = [c["model"] for c in steps]
-    final = steps[-1]
+    w = [c.state["model"] for c in steps]
+    final = steps[-1].state
     # The first update copies the weights; update n + 1 blends in 1 - d_n of the new ones, with
     # d_n = min(d, (1 + n) / (3 + n)), here below the cap d = 0.9 for the first three updates.
     d1, d2, d3 = 2 / 4, 3 / 5, 4 / 6
@@ -209,7 +207,7 @@ def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_load
         expect = ((w[0][k] * d1 + w[1][k] * (1 - d1)) * d2 + w[2][k] * (1 - d2)) * d3 + w[3][k] * (1 - d3)
         torch.testing.assert_close(final["ema"]["module." + k], expect, rtol=1e-5, atol=1e-6)
     assert any(not torch.equal(final["ema"]["module." + k], w[3][k]) for k in w[3])
-    loaded = load_model(final)
+    loaded = steps[-1].load_model()
     for k, v in loaded.state_dict().items():
         assert torch.equal(v, final["ema"]["module." + k]), k
 
@@ -217,7 +215,7 @@ def test_weight_average_is_the_ema_of_the_steps_resumes_and_is_what_predict_load
     (cut / "checkpoints").mkdir(parents=True)
     shutil.copy(run / "checkpoints" / "step_0000002.pt", cut / "checkpoints" / "last.pt")
     run_train(sample_store, cut, cfg, resume=True, progress=False)
-    again = read_checkpoint(cut / "checkpoints" / "last.pt")
+    again = read_checkpoint(cut / "checkpoints" / "last.pt").state
     for k in final["ema"]:
         assert torch.equal(final["ema"][k], again["ema"][k]), k
 
@@ -283,7 +281,7 @@ def test_a_run_from_before_the_config_sections_resumes(kitti_sample, dask_client
     legacy = tmp_path / "as_written.pt"
     shutil.copy(run / "checkpoints" / "last.pt", legacy)
     ckpt = read_checkpoint(legacy)
-    report = run_train(sample_store, run, RunConfig.model_validate(ckpt["config"]), resume=True, progress=False)
+    report = run_train(sample_store, run, RunConfig.model_validate(ckpt.config), resume=True, progress=False)
     assert report.steps == 3
     assert (
         yaml.safe_load((run / "config.yaml").read_text())["model"]["extensions"]["cross_scan"]["reference_points"]
@@ -404,7 +402,7 @@ def test_resume_may_change_the_length_and_the_device_and_nothing_else(sample_sto
         assert stat.S_IMODE(path.stat().st_mode) == umask_027, path  # as the umask says, like any tool's files
     store = PoseStore(sample_store)
     ckpt = read_checkpoint(last)
-    assert ckpt["preprocess_config"] == store.attrs["preprocess_config"] and ckpt["channels"] == store.channels
+    assert ckpt.preprocess_config == store.attrs["preprocess_config"] and ckpt.channels == store.channels
 
     # A longer schedule on another device value: steps 5 and 6 follow the cosine of 6 steps.
     longer = tiny(steps=6, device="cpu")
@@ -418,7 +416,7 @@ def test_resume_may_change_the_length_and_the_device_and_nothing_else(sample_sto
         assert e["lr"] == pytest.approx(1e-3 * lr_factor(e["step"], longer.train), rel=1e-12)
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == [
         "last.pt", "step_0000002.pt", "step_0000004.pt", "step_0000006.pt"]
-    assert read_checkpoint(last)["step"] == 6 and read_checkpoint(last)["config"]["train"]["steps"] == 6
+    assert read_checkpoint(last).step == 6 and read_checkpoint(last).config["train"]["steps"] == 6
     assert yaml.safe_load((run / "config.yaml").read_text())["train"]["steps"] == 6
 
     # Back to auto, 2 steps more.
@@ -434,7 +432,7 @@ def test_resume_may_change_the_length_and_the_device_and_nothing_else(sample_sto
         f"{last} was trained with another config (train.lr is 0.001 in the checkpoint, 0.5 now); resume with "
         "the run's own config.yaml or start a new RUN_DIR"
     )
-    assert read_checkpoint(last)["step"] == 8
+    assert read_checkpoint(last).step == 8
 
 
 def test_a_resumed_schedule_of_another_length_sets_the_rate_of_the_current_step():

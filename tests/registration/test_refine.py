@@ -113,7 +113,7 @@ def test_refinement_recovers_a_window_from_a_perturbed_start(window, seed):
     truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
     start = _perturbed(truth, np.random.default_rng(1), 0.25, 0.01)
     assert _errors(start, truth)[0] > 0.5
-    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(threads=2), seed=seed)
+    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(threads=2), init=seed)
     t_err, r_err = _errors(res.poses_velo, truth)
     assert t_err < 0.05, t_err
     assert r_err < 0.002, r_err

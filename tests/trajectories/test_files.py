@@ -82,10 +82,10 @@ def test_names_and_formats():
                                                                   "tum"]
     with pytest.raises(ConfigError) as exc:
         trajectory_file_name("07", "csv")
-    assert str(exc.value) == "--format 'csv': expected kitti or tum"
+    assert str(exc.value) == "--pose-format 'csv': expected kitti or tum"
     with pytest.raises(ConfigError) as exc:
         trajectory_files(".", "csv")
-    assert str(exc.value) == "--format 'csv': expected auto, kitti or tum"
+    assert str(exc.value) == "--pose-format 'csv': expected auto, kitti or tum"
 
 
 def test_read_trajectory_by_name_or_by_format(tmp_path):

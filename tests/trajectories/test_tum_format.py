@@ -199,7 +199,7 @@ def test_trajectory_run_writes_tum_with_the_scan_times(tmp_path):
     assert json.loads((tmp_path / "run" / "run.json").read_text())["format"] == "tum"
     with pytest.raises(ConfigError) as exc:
         TrajectoryRun(tmp_path / "other", "test", "csv")
-    assert str(exc.value) == "--format 'csv': expected kitti or tum"
+    assert str(exc.value) == "--pose-format 'csv': expected kitti or tum"
     assert not (tmp_path / "other").exists()
     with pytest.raises(OutputError) as exc:
         TrajectoryRun(tmp_path / "run" / "00.tum", "test", "tum")

@@ -24,6 +24,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pydantic import ValidationError
 
@@ -32,6 +33,9 @@ from hapose.config import dump_yaml, first_difference
 from hapose.errors import HaposeError, StoreError
 from hapose.pipelines.train.config import RunConfig
 from hapose.pipelines.train.validation import ValidationResult
+
+if TYPE_CHECKING:
+    from hapose.model import Checkpoint
 
 logger = logging.getLogger(__name__)
 
@@ -88,12 +92,12 @@ def _config_header(set_options: Sequence[str]) -> str:
     return "\n".join([*lines, *(f"#   --set {item}" for item in set_options)]) + "\n"
 
 
-def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location, set_options: Sequence[str]) -> None:
+def _check_resumable(ckpt: Checkpoint, path: Path, resolved: dict, store, location, set_options: Sequence[str]) -> None:
     """Refuse a checkpoint of another config (options added since it was written take their
     defaults; ``train.steps`` and ``train.device`` may change), a length that ends before the
     checkpoint's step, or another store. A config changed by other ``--set`` options than the
     checkpoint's run had says so."""
-    saved = ckpt["config"]
+    saved = ckpt.config
     try:
         saved = RunConfig.model_validate(saved).model_dump(mode="json")
     except ValidationError:
@@ -107,7 +111,7 @@ def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location, se
 
     if fixed(saved) != fixed(resolved):
         diff = first_difference(fixed(saved), fixed(resolved), "the checkpoint")
-        started = list(ckpt.get("set_options") or [])
+        started = ckpt.set_options
         if started != list(set_options):
             raise HaposeError(
                 f"{path} was trained with another config ({diff}; the checkpoint's run had {_set_flags(started)}, "
@@ -118,12 +122,12 @@ def _check_resumable(ckpt: dict, path: Path, resolved: dict, store, location, se
             f"{path} was trained with another config ({diff}); resume with the run's own config.yaml "
             "or start a new RUN_DIR"
         )
-    step, steps = int(ckpt["step"]), resolved["train"]["steps"]
+    step, steps = ckpt.step, resolved["train"]["steps"]
     if steps < step:
         raise HaposeError(
             f"{path} is at step {step}, past train.steps {steps}; resume with --steps {step} or more"
         )
-    if ckpt["store_fingerprint"] != store.fingerprint:
+    if ckpt.store_fingerprint != store.fingerprint:
         raise HaposeError(
             f"{path} was trained on another store (fingerprint differs from {location}); resume on the same store"
         )
@@ -226,7 +230,7 @@ def run_train(
     if resume:
         start_state = read_checkpoint(last, device)
         _check_resumable(start_state, last, resolved, store, store_location, set_options)
-    start_step = int(start_state["step"]) if start_state else 0
+    start_step = start_state.step if start_state else 0
     if main:
         (run_dir / "config.yaml").write_text(_config_header(set_options) + dump_yaml(config))
 
@@ -273,7 +277,7 @@ def run_train(
                           amp=tcfg.amp, grad_clip=tcfg.grad_clip, hooks=hooks, source=str(store_location),
                           ranks=ranks)
         if start_state is not None:
-            trainer.load_state_dict(start_state)
+            trainer.load_state_dict(start_state.state)
             # a resumed run of another length: the schedule of the new length, from this step on
             restart_schedule(opt, sched)
         t_start = time.perf_counter()

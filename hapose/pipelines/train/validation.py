@@ -7,17 +7,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hapose.eval.metrics import rotation_angle, window_ape
-from hapose.geometry import consecutive_relative, make_se3, relative_to_first
-
-#: A validation window "turns" when its last scan is turned by more than this from its first (rad).
-TURN_THRESHOLD = 0.05
-
-
-def is_turning(T_first_k: np.ndarray) -> bool:
-    """Whether a window's GT ``(W, 4, 4)`` turns: its last scan rotated by more than
-    :data:`TURN_THRESHOLD` from its first."""
-    return bool(rotation_angle(relative_to_first(T_first_k)[-1, :3, :3]) > TURN_THRESHOLD)
+from hapose.eval.metrics import window_ape
+from hapose.eval.protocol import is_turning
+from hapose.geometry import consecutive_relative, make_se3
 
 
 def mean_motion(poses_velo_by_seq: list[np.ndarray]) -> np.ndarray:
@@ -101,7 +93,7 @@ def validate_windows(model, dataset, device: str, *, batch_size: int = 8, guesse
 
     Drives go straight most of the time, so the mean rotation error says little about turns on its
     own: the same figures are also given over the windows that turn (GT rotation between the first
-    and the last scan above :data:`TURN_THRESHOLD`) and over the others. ``on_window(pred, gt)``,
+    and the last scan above :data:`~hapose.eval.protocol.TURN_THRESHOLD`) and over the others. ``on_window(pred, gt)``,
     when given, receives each window's predicted and GT poses (float64 ``(W, 4, 4)``).
     """
     import torch

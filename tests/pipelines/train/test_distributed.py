@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from hapose.cli.app import app
 from hapose.errors import ConfigError, DamagedScanError
-from hapose.model import load_model, read_checkpoint
+from hapose.model import read_checkpoint
 from hapose.pipelines.train import WindowDataset, load_run_config
 from hapose.pipelines.train.distributed import StepSampler, local_batch_size
 
@@ -162,12 +162,13 @@ def test_two_processes_match_one_and_a_run_of_two_resumes_with_one(tiny, tmp_pat
     assert len(list((two / "tensorboard").glob("events.out.tfevents.*"))) == 1
 
     # The checkpoints are a single process's (no DDP "module." prefix) and carry each rank's RNG.
-    last_one = read_checkpoint(one / "checkpoints" / "last.pt")
-    last_two = read_checkpoint(two / "checkpoints" / "last.pt")
+    last_one = read_checkpoint(one / "checkpoints" / "last.pt").state
+    last_two_checkpoint = read_checkpoint(two / "checkpoints" / "last.pt")
+    last_two = last_two_checkpoint.state
     assert len(last_two["rng"]["ranks"]) == 2 and "ranks" not in last_one["rng"]
     assert_weights_close(last_one["model"], last_two["model"])
-    load_model(last_two)
-    half = read_checkpoint(one / "checkpoints" / "step_0000002.pt")["model"]
+    last_two_checkpoint.load_model()
+    half = read_checkpoint(one / "checkpoints" / "step_0000002.pt").state["model"]
     moved = max(float((half[k] - last_one["model"][k]).abs().max()) for k in half)
     assert moved > 20 * ATOL  # steps 3-4 move the weights far more than the tolerance
 
@@ -176,7 +177,7 @@ def test_two_processes_match_one_and_a_run_of_two_resumes_with_one(tiny, tmp_pat
     (cut / "checkpoints").mkdir(parents=True)
     shutil.copy(two / "checkpoints" / "step_0000002.pt", cut / "checkpoints" / "last.pt")
     assert in_process(one_process(store, cut, config, "--resume")).stdout.startswith("trained 4 steps in ")
-    resumed = read_checkpoint(cut / "checkpoints" / "last.pt")
+    resumed = read_checkpoint(cut / "checkpoints" / "last.pt").state
     assert_weights_close(resumed["model"], last_two["model"])
     assert_weights_close(resumed["model"], last_one["model"])
     assert [e["step"] for e in events(cut) if e["event"] == "train"] == [3, 4]
@@ -192,8 +193,8 @@ def test_a_run_of_one_resumes_with_two_under_torchrun(tiny, tmp_path):
     r = run(under_torchrun(store, cut, config))
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("trained 4 steps in ")
-    assert_weights_close(read_checkpoint(cut / "checkpoints" / "last.pt")["model"],
-                         read_checkpoint(one / "checkpoints" / "last.pt")["model"])
+    assert_weights_close(read_checkpoint(cut / "checkpoints" / "last.pt").state["model"],
+                         read_checkpoint(one / "checkpoints" / "last.pt").state["model"])
     assert [(e["event"], e["step"]) for e in events(cut)] == [("train", 3), ("train", 4), ("val", 4)]
 
 

@@ -75,7 +75,7 @@ def test_tensorboard_events_are_the_metrics_of_metrics_jsonl(tiny_store, tmp_pat
     assert yaml.safe_load(text) == cfg.model_dump(mode="json")
     from hapose.model import read_checkpoint
 
-    assert read_checkpoint(run / "checkpoints" / "last.pt")["set_options"] == set_options
+    assert read_checkpoint(run / "checkpoints" / "last.pt").set_options == set_options
 
 
 def test_a_resume_with_other_set_options_is_refused_naming_them(tiny_store, tmp_path):
