@@ -15,18 +15,13 @@ import argparse
 import json
 import shutil
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
 
 def main() -> None:
-    from drives import write_bag, write_cloud_folder
-
-    from hapose.datasets.sim import simulate_sequence
+    from hapose.datasets.sim import simulate_sequence, write_bag, write_cloud_folder
     from hapose.pipelines.preprocess import dask_client, run_preprocess
     from hapose.preprocess import load_preprocess_config
 

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drives import write_cloud_folder
 from typer.testing import CliRunner
 
 from hapose import PoseEstimator
 from hapose.cli.app import app
 from hapose.datasets import open_drive
+from hapose.datasets.sim.export import write_cloud_folder
 from hapose.errors import InvalidDatasetError
 from hapose.trajectories import read_kitti_poses
 

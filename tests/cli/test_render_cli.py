@@ -61,7 +61,7 @@ def test_render_window(kitti_sample, drifting, tmp_path):
 def test_a_folder_drive_renders_as_its_kitti_sequence(kitti_sample, tmp_path):
     """The scans and GT of seq 07 as a folder drive (LiDAR-frame TUM GT, no calibration): the same
     window APE as the KITTI root's figure, the GT panel from the folder's poses.txt."""
-    from drives import write_cloud_folder
+    from hapose.datasets.sim.export import write_cloud_folder
 
     folder = write_cloud_folder(kitti_sample, tmp_path / "drive", ".bin", seq="07")
     gt = read_kitti_poses(kitti_sample / "poses" / "07.txt")

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drives import simulated_root, write_bag, write_cloud_folder
+from drives import simulated_root
 
 from hapose.datasets import detect_format, open_drive, open_kitti
+from hapose.datasets.sim.export import write_bag, write_cloud_folder
 from hapose.errors import ConfigError, DatasetNotFoundError, InvalidDatasetError
 
 FRAMES = 8

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drives import simulated_root, write_bag, write_cloud_folder
+from drives import simulated_root
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
+from hapose.datasets.sim.export import write_bag, write_cloud_folder
 from hapose.pipelines.preprocess import run_preprocess
 from hapose.preprocess import load_preprocess_config
 from hapose.store import PoseStore

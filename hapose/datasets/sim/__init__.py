@@ -28,6 +28,8 @@ The parts are small pure functions, one module each, composed by :func:`simulate
   the surface class (:mod:`.surfaces`) and the incidence angle.
 * :mod:`.kitti_files`: :func:`write_calib` / :func:`write_poses` / :func:`write_times`, the KITTI
   text files.
+* :mod:`.export`: :func:`write_cloud_folder` / :func:`write_bag`, a drive (simulated or not) rewritten
+  as a folder of point clouds or a ROS bag, the other formats :func:`hapose.datasets.open_drive` reads.
 
 Scans are taken at one pose per scan (no motion distortion); see ``docs/simulate.md`` for what
 differs from real KITTI. The same arguments give byte-identical files: every random choice comes
@@ -45,6 +47,7 @@ from hapose.datasets.sim.drive import (
     simulate_drive,
     simulate_sequence,
 )
+from hapose.datasets.sim.export import BAG_KINDS, CLOUD_SUFFIXES, write_bag, write_cloud_folder
 from hapose.datasets.sim.kitti_files import T_CAM0_VELO, write_calib, write_poses, write_times
 from hapose.datasets.sim.meshes import Mesh, ground_mesh, instances_mesh, plan_chunks, scene_mesh
 from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, SENSOR_HEIGHT, Trajectory, simulate_trajectory
@@ -54,8 +57,10 @@ from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, m
 from hapose.datasets.sim.surfaces import CLASS_ID, CLASS_NAMES, CLASSES
 
 __all__ = [
+    "BAG_KINDS",
     "BOX",
     "CLASSES",
+    "CLOUD_SUFFIXES",
     "CLASS_ID",
     "CLASS_NAMES",
     "CYLINDER",
@@ -88,7 +93,9 @@ __all__ = [
     "simulate_drive",
     "simulate_sequence",
     "simulate_trajectory",
+    "write_bag",
     "write_calib",
+    "write_cloud_folder",
     "write_poses",
     "write_times",
 ]
