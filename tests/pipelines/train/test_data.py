@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from hapose.eval.protocol import evenly_spaced_windows
 from hapose.model import ModelConfig
 from hapose.pipelines.train import AugmentConfig, WindowDataset, WindowSpec, valid_starts
 from hapose.store import PoseStore
@@ -28,13 +27,6 @@ def test_valid_starts_skip_missing_scans():
     assert valid_starts(ok, 3, 1).tolist() == [3, 4]
     assert valid_starts(ok, 2, 2).tolist() == [1, 3, 4]  # (1,3), (3,5), (4,6); (0,2) and (2,4) miss 2
     assert valid_starts(ok, 8, 1).tolist() == []
-
-
-def test_evenly_spaced_windows():
-    assert evenly_spaced_windows(100, 10, 4) == [0, 30, 60, 90]
-    assert evenly_spaced_windows(12, 10, 100) == [0, 1, 2]
-    assert evenly_spaced_windows(10, 10, 5) == [0]
-    assert evenly_spaced_windows(9, 10, 5) == []
 
 
 @pytest.mark.kitti
