@@ -39,10 +39,10 @@ class GroundConfig(StrictModel):
     """RANSAC ground-plane removal with Open3D ``segment_plane``.
 
     Candidates are the points below ``max_height`` (sensor frame z, m), of which RANSAC sees a
-    seeded random subset of at most ``max_candidates`` (a plane needs no more; it makes the step
-    about 8x faster at 0.05 m voxels); a plane is accepted as ground only when its normal is
-    within ``max_tilt_deg`` of the sensor's z axis. The points within ``distance_threshold`` of the
-    accepted plane are removed from the whole scan.
+    seeded random subset of at most ``max_candidates`` (a plane needs no more, and the step's cost
+    then stays bounded however many points a fine voxel size leaves); a plane is accepted as ground
+    only when its normal is within ``max_tilt_deg`` of the sensor's z axis. The points within
+    ``distance_threshold`` of the accepted plane are removed from the whole scan.
 
     The network never sees the ground, but ICP needs it (it fixes height, roll and pitch): with
     ``keep_points`` above 0 the removed points are kept too, with normals of their own, in a
@@ -78,8 +78,9 @@ class NormalsConfig(StrictModel):
 
     ``method`` is the order in which Open3D's search sees the points
     (:func:`~hapose.preprocess.steps.estimate_normals`): ``open3d`` as the voxel step leaves them,
-    ``open3d-zorder`` along a Z-order curve, about 1.5x faster at the paper preset for the same
-    neighbourhoods and the same normals. The default is ``open3d``, what every store written before
+    ``open3d-zorder`` along a Z-order curve: the same neighbourhoods and the same normals, found
+    faster on scans as large as the paper preset's (``experiments/2026-12-17-normals-speed/``,
+    which is why ``paper.yaml`` uses it). The default is ``open3d``, what every store written before
     the field holds; at the default the field is left out of the dump, so those stores' config and
     fingerprints stay what they were. It counts like any other field: a store of one method is not
     resumed with the other, and a model trained on one is refused a store of the other.

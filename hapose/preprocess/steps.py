@@ -235,10 +235,11 @@ def estimate_normals(points: np.ndarray, radius: float, max_nn: int, method: str
     ``method`` is the order in which Open3D sees the points, which changes its speed, not the
     neighbourhoods: ``"open3d"`` as given (the voxel step leaves them in hash order, which makes
     the KD-tree search jump about memory); ``"open3d-zorder"`` along a Z-order curve
-    (:func:`zorder_permutation`, cells of ``radius / 10``), about 1.5x faster on a paper-preset
-    scan, the normals put back in the points' order. The two give the same normals bit for bit
-    (all 41 scans of the KITTI sample at the paper preset); they could differ only where two
-    neighbours are exactly as far for the ``max_nn``-th place.
+    (:func:`zorder_permutation`, cells of ``radius / 10``), the normals put back in the points'
+    order: consecutive queries then read neighbouring memory, which pays on scans too large for
+    the cache (the paper preset's). The neighbourhoods are the same, so are the normals; they
+    could differ only where two neighbours are exactly as far for the ``max_nn``-th place.
+    ``experiments/2026-12-17-normals-speed/`` measured both the speed and the identical normals.
 
     Args:
         points: ``(N, 4)`` x y z reflectance.

@@ -1,9 +1,9 @@
 """A sparse pose graph over a whole drive: Gauss-Newton on SE(3), one sparse solve a step.
 
-Open3D's ``global_optimization`` solves its normal equations densely (6F x 6F): 32 s for 1,000
-scans and 160 s for 2,000 measured here, where a drive's graph of pairs a few scans apart is a
-band a few blocks wide. This solver keeps the band sparse (a 2,000-scan drive with pairs 1 and 2
-apart: well under a second a step) and stays pure numpy/scipy.
+Open3D's ``global_optimization`` solves its normal equations densely (6F x 6F), so its cost grows
+with the cube of the drive's length, where a drive's graph of pairs a few scans apart is a band a
+few blocks wide. This solver keeps the band sparse, so that a whole drive is one graph, and stays
+pure numpy/scipy (its cost on a 2,000-scan drive: ``experiments/2026-12-20-refine-ground/``).
 
 Each node k is a pose ``T_world_k``; an edge ``(i, j)`` measures ``T_i_j`` with a 6 x 6
 information matrix over (rotation, translation) in frame i, Open3D's order. The error of an edge
