@@ -1,4 +1,9 @@
-"""Data flows one way: each subpackage imports only the layers below it (HOUSE_STYLE.md, Layout).
+"""Data flows one way: each subpackage imports only the layers below it.
+
+The flow is datasets -> preprocess -> store -> (train | predict) -> trajectories -> eval: a lower
+layer never imports a higher one, geometry imports nothing of hapose, only the CLI and the API
+facade (``hapose.api``) import the pipelines, and nothing imports the CLI. :data:`ALLOWED` spells
+out, for each layer, the layers it may import (CONTRIBUTING.md points here).
 
 Read from the source (every ``import hapose.X`` and ``from hapose.X import``, at any depth), so a
 lazy import inside a function counts too.
