@@ -4,12 +4,26 @@ from __future__ import annotations
 
 import json
 import math
+from typing import TypeVar
 
 from hapose.eval.evaluation import EvaluationReport
+
+T = TypeVar("T")
 
 
 def _f(x: float | None, fmt: str) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _computed(value: T | None, sequence: str, what: str) -> T:
+    """``value``, which the protocol that shows it always computes (:func:`~hapose.eval.evaluation.evaluate_sequence`).
+
+    Raises:
+        AttributeError: it is None, as reading its first figure would.
+    """
+    if value is None:
+        raise AttributeError(f"sequence {sequence} has no {what}, which its protocol computes")
+    return value
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -30,7 +44,7 @@ def render_table(report: EvaluationReport) -> str:
         header = ["sequence", "scans", "windows", "APE t (m)", "APE r (rad)"] + (["s/window"] if timed else [])
         rows = []
         for s in report.sequences:
-            w = s.windows
+            w = _computed(s.windows, s.name, "windows")
             row = [
                 s.name,
                 str(s.num_scans),
@@ -72,7 +86,8 @@ def render_table(report: EvaluationReport) -> str:
         ]
         rows = []
         for s in report.sequences:
-            a, u, r, k = s.ape_anchored, s.ape_aligned, s.rpe, s.kitti
+            a, u, r = _computed(s.ape_anchored, s.name, "ape_anchored"), s.ape_aligned, s.rpe
+            k = _computed(s.kitti, s.name, "kitti")
             rows.append(
                 [
                     s.name,

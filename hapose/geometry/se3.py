@@ -7,6 +7,7 @@ Conventions: ``T_a_b`` maps points from frame ``b`` into frame ``a`` (``p_a = T_
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def make_se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -140,7 +141,7 @@ def nearest_rigid(T: np.ndarray) -> np.ndarray:
     return make_se3(U @ Vt, T[..., :3, 3])
 
 
-def rotation_about_axis(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
+def rotation_about_axis(axes: ArrayLike, angles: ArrayLike) -> np.ndarray:
     """Rodrigues' formula, batched.
 
     Args:

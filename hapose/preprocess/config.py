@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Final, Literal
 
 from pydantic import Field, model_serializer, model_validator
 
@@ -70,7 +70,7 @@ class GroundConfig(StrictModel):
         return data
 
 
-NORMALS_METHOD_DEFAULT = "open3d"
+NORMALS_METHOD_DEFAULT: Final = "open3d"
 
 
 class NormalsConfig(StrictModel):

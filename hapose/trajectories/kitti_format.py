@@ -32,7 +32,7 @@ def read_kitti_poses(path: str | Path, *, rigid_atol: float = 1e-3) -> np.ndarra
             message names the file and line. Blank lines at the end are allowed.
     """
     path = Path(path)
-    rows = []
+    rows: list[list[float]] = []
     for lineno, line in read_text_lines(path, "a KITTI pose file (12 numbers per line)"):
         parts = line.split()
         if not parts:
