@@ -11,10 +11,27 @@ import json
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hapose.config import flatten
 from hapose.errors import MissingDependencyError
-from hapose.pipelines.train.trainer import Hook
+from hapose.pipelines.train.trainer import Hook, StepResult, Trainer
+
+if TYPE_CHECKING:
+    from torch.utils.tensorboard import SummaryWriter
+
+    from hapose.pipelines.train.validation import ValidationResult
+
+
+def last_result(trainer: Trainer) -> StepResult:
+    """The result of the step the trainer just took (a hook's ``after_step`` comes after one).
+
+    Raises:
+        AttributeError: no step yet, as reading a figure of its missing result would.
+    """
+    if trainer.last is None:
+        raise AttributeError("the trainer has taken no step yet; after_step runs after one")
+    return trainer.last
 
 
 def due(step: int, every: int, last: int) -> bool:
@@ -81,7 +98,7 @@ class MetricsHook(Hook):
         self.windows = 0
 
     def after_step(self) -> None:
-        t, r = self.trainer.step, self.trainer.last
+        t, r = self.trainer.step, last_result(self.trainer)
         self.windows += r.windows
         if not due(t, self.every, self.last_step):
             return
@@ -108,7 +125,7 @@ class ProgressHook(Hook):
 
     def after_step(self) -> None:
         if due(self.trainer.step, self.metrics.every, self.metrics.last_step):
-            self.bar.set_postfix(loss=f"{self.trainer.last.loss:.4f}", win_s=f"{self.metrics.rate:.1f}")
+            self.bar.set_postfix(loss=f"{last_result(self.trainer).loss:.4f}", win_s=f"{self.metrics.rate:.1f}")
         self.bar.update(1)
 
     def after_train(self) -> None:
@@ -134,7 +151,7 @@ class ValidationHook(Hook):
     ):
         self.dataset, self.guesses, self.model, self.log = dataset, guesses, model, log
         self.every, self.last_step, self.batch_size, self.device = every, last_step, batch_size, device
-        self.last = None
+        self.last: ValidationResult | None = None
 
     def after_step(self) -> None:
         from hapose.pipelines.train.validation import validate_windows
@@ -203,7 +220,7 @@ class TensorBoardHook(Hook):
     def __init__(self, log: MetricsLog, directory: Path):
         require_tensorboard()
         self.log, self.directory = log, Path(directory)
-        self.writer = None
+        self.writer: SummaryWriter | None = None
 
     def before_train(self) -> None:
         from torch.utils.tensorboard import SummaryWriter
@@ -213,6 +230,8 @@ class TensorBoardHook(Hook):
         self.log.listeners.append(self.write)
 
     def write(self, event: dict) -> None:
+        if self.writer is None:  # before_train makes the writer, then listens
+            raise AttributeError("TensorBoardHook.write before before_train: no SummaryWriter yet")
         kind, step = event["event"], event["step"]
         for key, value in flatten(event).items():
             if key in ("event", "step") or isinstance(value, bool) or not isinstance(value, int | float):

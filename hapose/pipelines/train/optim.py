@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from hapose.pipelines.train.config import TrainConfig
 
+if TYPE_CHECKING:
+    from torch import nn
 
-def decay_groups(model) -> tuple[list, list]:
+
+def decay_groups(model: nn.Module) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
     """The parameters ``(decayed, not_decayed)``, in ``model.parameters()`` order.
 
     Decayed: the weights of linear maps, convolutions and attention projections. Not decayed:
@@ -14,13 +19,14 @@ def decay_groups(model) -> tuple[list, list]:
     from torch import nn
 
     weighted = (nn.Linear, nn.Conv1d, nn.Conv2d, nn.MultiheadAttention)
-    decayed_ids = set()
+    decayed_ids: set[int] = set()
     for module in model.modules():
         if isinstance(module, weighted):
             for name, p in module.named_parameters(recurse=False):
                 if not name.endswith("bias"):
                     decayed_ids.add(id(p))
-    decay, no_decay = [], []
+    decay: list[nn.Parameter] = []
+    no_decay: list[nn.Parameter] = []
     for p in model.parameters():
         (decay if id(p) in decayed_ids else no_decay).append(p)
     return decay, no_decay

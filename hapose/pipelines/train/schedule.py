@@ -4,8 +4,13 @@ the average's in-place update)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from hapose.pipelines.train.config import TrainConfig
+
+if TYPE_CHECKING:
+    import torch
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
@@ -29,7 +34,8 @@ def ema_decay_at(updates: int, decay: float) -> float:
     return min(decay, (1.0 + updates) / (3.0 + updates))
 
 
-def ema_update(avg: list, new: list, updates, decay: float) -> None:
+def ema_update(avg: Sequence[torch.Tensor], new: Sequence[torch.Tensor], updates: torch.Tensor | int,
+               decay: float) -> None:
     """One update of the average, in place: ``d * avg + (1 - d) * new`` with
     ``d = ema_decay_at(updates)``, for all parameters at once (one read of the counter per step,
     not one per parameter, which on CUDA would be a device sync each)."""

@@ -13,7 +13,9 @@ over the ranks, as one process would compute it over the whole batch.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from hapose.errors import HaposeError
 from hapose.model.loss import LossConfig
@@ -98,7 +100,7 @@ class Trainer:
     """
 
     def __init__(self, model, optimizer, scheduler, loader, *, loss: LossConfig, device: str, amp: bool,
-                 grad_clip: float, hooks: list[Hook] = (), source: str = "the store", ranks: Ranks | None = None):
+                 grad_clip: float, hooks: Sequence[Hook] = (), source: str = "the store", ranks: Ranks | None = None):
         import torch
 
         self.model, self.optimizer, self.scheduler, self.loader = model, optimizer, scheduler, loader
@@ -197,7 +199,7 @@ class Trainer:
         (with ``rng_states``, :meth:`rng_states` of a distributed run, also each rank's)."""
         import torch
 
-        rng = {"torch": torch.get_rng_state()}
+        rng: dict[str, Any] = {"torch": torch.get_rng_state()}
         if rng_states is not None:
             rng["ranks"] = rng_states
         return {"step": self.step, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),

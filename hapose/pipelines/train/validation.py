@@ -106,25 +106,27 @@ def validate_windows(model, dataset, device: str, *, batch_size: int = 8, guesse
     """
     import torch
 
-    from hapose.pipelines.train.data import collate
+    from hapose.pipelines.train.data import WorkerFailure, collate
 
     model.eval()
     guesses = guesses or {}
-    errors = {name: [] for name in ["model", *guesses]}  # (t, r) per window
-    turning = []
+    errors: dict[str, list[tuple[float, float]]] = {name: [] for name in ["model", *guesses]}  # (t, r) per window
+    turning_windows: list[bool] = []
     with torch.no_grad():
         for start in range(0, len(dataset), batch_size):
             batch = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
+            if isinstance(batch, WorkerFailure):  # only a DataLoader worker's item is one; here the dataset raises
+                raise batch.error
             pred = model(**batch["scans"].inputs(device)).float().cpu().numpy().astype(np.float64)
             gt = batch["poses"].numpy().astype(np.float64)
             for p, g in zip(pred, gt):
-                turning.append(is_turning(g))
+                turning_windows.append(is_turning(g))
                 errors["model"].append(window_ape(p, g))
                 if on_window is not None:
                     on_window(p, g)
                 for name, guess in guesses.items():
                     errors[name].append(window_ape(guess[: len(g)], g))
-    turning = np.array(turning, dtype=bool)
+    turning = np.array(turning_windows, dtype=bool)
 
     def mean(name: str, sel: np.ndarray) -> WindowErrors:
         e = np.array(errors[name], dtype=np.float64).reshape(-1, 2)[sel]
