@@ -18,9 +18,11 @@ from hapose.baselines.base import (
 )
 from hapose.baselines.kissicp import KissICPBaseline, KissICPConfig
 from hapose.baselines.multiway import MultiwayConfig, Open3DMultiway
+from hapose.config import StrictModel
 from hapose.errors import ConfigError
 
-BASELINES: dict[str, tuple[type, type]] = {
+#: name -> (the baseline's class, its config model)
+BASELINES: dict[str, tuple[type[Open3DMultiway] | type[KissICPBaseline], type[StrictModel]]] = {
     "open3d-multiway": (Open3DMultiway, MultiwayConfig),
     "kiss-icp": (KissICPBaseline, KissICPConfig),
 }
@@ -54,7 +56,9 @@ def make_baseline(name: str, config=None, *, client=None) -> Baseline:
     check_baseline_name(name)
     cls, model = BASELINES[name]
     config = config or model()
-    return cls(config, client=client) if cls is Open3DMultiway else cls(config)
+    if cls is Open3DMultiway:
+        return Open3DMultiway(config, client=client)
+    return cls(config)
 
 
 __all__ = [

@@ -26,6 +26,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import Field
@@ -34,6 +35,9 @@ from hapose.baselines.base import BaselineResult, ScanSource
 from hapose.config import StrictModel
 from hapose.geometry import relative_to_first
 from hapose.trajectories.stitch import stitch_chain, window_starts
+
+if TYPE_CHECKING:
+    from distributed import Future
 
 logger = logging.getLogger(__name__)
 
@@ -336,8 +340,8 @@ class Open3DMultiway:
         pairs_of_window = window_pairs(w)
         workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
         lookahead = max(2, math.ceil(workers / max(len(pairs_of_window), 1)) + 1)
-        scans: dict[int, object] = {}
-        prep_secs: dict[int, object] = {}
+        scans: dict[int, Future] = {}
+        prep_secs: dict[int, Future] = {}
         results: dict[int, dict] = {}
         where: dict = {}
         pending = as_completed()
