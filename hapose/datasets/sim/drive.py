@@ -236,8 +236,9 @@ def simulate_drive(
         InvalidDatasetError: a sequence selection string that does not parse.
     """
     out_root = Path(out_root).expanduser()
-    names = parse_sequences(sequences) if isinstance(sequences, str) else [f"{int(n):02d}" for n in sequences]
-    check_simulate_args(out_root, names or [], num_frames=num_frames, seed=seed, overwrite=overwrite)
+    # an empty selection parses to None, which the check below refuses as it refuses []
+    names = (parse_sequences(sequences) if isinstance(sequences, str) else [f"{int(n):02d}" for n in sequences]) or []
+    check_simulate_args(out_root, names, num_frames=num_frames, seed=seed, overwrite=overwrite)
     out_root.mkdir(parents=True, exist_ok=True)
 
     bar = None

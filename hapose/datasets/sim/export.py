@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from hapose.datasets.kitti import open_kitti, read_pose_rows
+from hapose.datasets.sim.sensor import o3d_tensor
 from hapose.errors import ConfigError, MissingDependencyError, OutputError
 
 #: The bag formats :func:`write_bag` writes: ROS 1 (one ``.bag`` file), ROS 2 in SQLite or MCAP
@@ -73,8 +74,8 @@ def write_cloud_folder(
         if suffix == ".bin":
             shutil.copy(p, dst)
         else:
-            pcd = o3d.t.geometry.PointCloud(o3d.core.Tensor(k.load_scan(i)[:, :3].astype(np.float32)))
-            if not o3d.t.io.write_point_cloud(str(dst), pcd):
+            pcd = o3d.t.geometry.PointCloud(o3d_tensor(k.load_scan(i)[:, :3].astype(np.float32)))
+            if not o3d.t.io.write_point_cloud(dst, pcd):
                 raise OutputError(f"Open3D could not write {dst}; check that the folder is writable")
     if times:
         (out / "times.txt").write_text("".join(f"{t:.6f}\n" for t in k.timestamps))
@@ -146,24 +147,28 @@ def write_bag(
         pts = k.load_scan(i).astype(np.float32)
         # ROS 1's Header has a sequence number, ROS 2's has none
         header = Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="velodyne",
-                        **({"seq": i} if "seq" in Header.__dataclass_fields__ else {}))
+                        **({"seq": i} if kind == "ros1" else {}))
         return PointCloud2(header=header, height=1, width=len(pts), fields=fields, is_bigendian=False, point_step=16,
                            row_step=16 * len(pts), data=pts.view(np.uint8).ravel(), is_dense=True)
 
     if kind == "ros1":
-        from rosbags.rosbag1 import Writer
+        from rosbags.rosbag1 import Writer as Writer1
 
-        writer, serialize = Writer(out), ts.serialize_ros1
+        with Writer1(out) as w1:
+            conns1 = [w1.add_connection(tp, "sensor_msgs/msg/PointCloud2", typestore=ts) for tp in topics]
+            for i in range(len(k)):
+                t = t0_ns + i * 100_000_000
+                for c1 in conns1:
+                    w1.write(c1, t, ts.serialize_ros1(message(i, t), c1.msgtype))
     else:
         from rosbags.rosbag2 import StoragePlugin
         from rosbags.rosbag2 import Writer as Writer2
 
         plugin = StoragePlugin.MCAP if kind == "ros2-mcap" else StoragePlugin.SQLITE3
-        writer, serialize = Writer2(out, version=8, storage_plugin=plugin), ts.serialize_cdr
-    with writer as w:
-        conns = [w.add_connection(tp, "sensor_msgs/msg/PointCloud2", typestore=ts) for tp in topics]
-        for i in range(len(k)):
-            t = t0_ns + i * 100_000_000
-            for c in conns:
-                w.write(c, t, serialize(message(i, t), c.msgtype))
+        with Writer2(out, version=8, storage_plugin=plugin) as w2:
+            conns2 = [w2.add_connection(tp, "sensor_msgs/msg/PointCloud2", typestore=ts) for tp in topics]
+            for i in range(len(k)):
+                t = t0_ns + i * 100_000_000
+                for c2 in conns2:
+                    w2.write(c2, t, ts.serialize_cdr(message(i, t), c2.msgtype))
     return out

@@ -243,6 +243,8 @@ def _junction_stops(route: _Route, path: _Path) -> list[tuple[float, float]]:
         if not jn.stop:
             continue
         if jn.turn:
+            if jn.corner is None:  # a junction turned at always has its corner (_plan_route)
+                raise KeyError(None)
             s_stop = s_corner[jn.corner] - 2.0
         else:
             d = np.linalg.norm(path.xy - jn.centre, axis=1)

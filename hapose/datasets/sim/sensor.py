@@ -3,11 +3,23 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hapose.datasets.sim.meshes import Mesh
 from hapose.datasets.sim.surfaces import EXTRA_DROPOUT, NOISE_MULTIPLIER
+
+if TYPE_CHECKING:
+    import open3d as o3d
+
+
+def o3d_tensor(a: np.ndarray) -> o3d.core.Tensor:
+    """``a`` copied into an Open3D tensor of its own dtype on the CPU: ``o3d.core.Tensor(a)`` with
+    the dtype and device it defaults to spelled out, which open3d's type stubs require."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(a, getattr(o3d.core, a.dtype.name), o3d.core.Device("CPU:0"))
 
 
 @dataclass(frozen=True)
@@ -96,11 +108,11 @@ class Raycaster:
         self.mesh = mesh
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(
-            o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-            o3d.core.Tensor(mesh.triangles.astype(np.uint32)),
+            o3d_tensor(mesh.vertices.astype(np.float32)),
+            o3d_tensor(mesh.triangles.astype(np.uint32)),
         )
         # Embree builds its BVH on the first query; do it here so scene time is counted as such.
-        self.scene.cast_rays(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, -1]], dtype=np.float32)))
+        self.scene.cast_rays(o3d_tensor(np.array([[0, 0, 0, 0, 0, -1]], dtype=np.float32)))
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cast rays given in world coordinates, ``(R, 3)`` origins and unit directions.
@@ -109,10 +121,8 @@ class Raycaster:
             ``t (R,)`` float64 distance (inf for no hit), ``tri (R,)`` int64 triangle id (-1 none),
             ``normal (R, 3)`` float64 unit face normal.
         """
-        import open3d as o3d
-
         rays = np.concatenate([origins - self.mesh.origin, directions], axis=1).astype(np.float32)
-        ans = self.scene.cast_rays(o3d.core.Tensor(rays))
+        ans = self.scene.cast_rays(o3d_tensor(rays))
         t = ans["t_hit"].numpy().astype(np.float64)
         tri = ans["primitive_ids"].numpy().astype(np.int64)
         tri[~np.isfinite(t)] = -1
