@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import typer
+from typer.core import TyperOption
 
 from hapose.cli.common import handle_errors, setup_logging, storage_option_param, storage_options
 from hapose.errors import HaposeError
@@ -38,6 +39,8 @@ def _one_line_per_run(fn):
 def _command_line(ctx: typer.Context, leave_out: str) -> list[str]:
     """The command as it was given (its parsed parameters written back as arguments), without
     the parameter ``leave_out``: what ``--nproc`` starts in each process."""
+    if ctx.info_name is None:  # click names every command it invokes; the process started needs it
+        raise TypeError("the command has no name to start it again under torchrun")
     argv = [ctx.info_name]
     for param in ctx.command.params:
         value = ctx.params.get(param.name)
@@ -45,7 +48,7 @@ def _command_line(ctx: typer.Context, leave_out: str) -> list[str]:
             continue
         if param.param_type_name == "argument":
             argv.append(str(value))
-        elif param.is_flag:
+        elif isinstance(param, TyperOption) and param.is_flag:
             if value or param.secondary_opts:
                 argv.append(param.opts[0] if value else param.secondary_opts[0])
         else:

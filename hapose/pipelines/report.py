@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +47,7 @@ def read_evaluation(path: str | Path) -> MethodEvaluation:
 
 
 def run_report(
-    eval_jsons: list[str | Path],
+    eval_jsons: Sequence[str | Path],
     names: list[str] | None = None,
     out_dir: str | Path | None = None,
 ) -> ReportResult:
