@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import number_row, read_text_lines
+from hapose.datasets.text import number_row, read_pose_rows, read_text_lines
 from hapose.errors import InvalidDatasetError
 from hapose.geometry import is_rigid
 
@@ -75,12 +75,10 @@ def read_pose_file(path: str | Path, num_scans: int | None = None) -> tuple[np.n
 
     Raises:
         DatasetNotFoundError: no such file.
-        InvalidDatasetError: the rules of :func:`~hapose.datasets.kitti.read_pose_rows` (KITTI) or
+        InvalidDatasetError: the rules of :func:`~hapose.datasets.text.read_pose_rows` (KITTI) or
             :func:`read_tum_rows` (TUM), a first row of another width, or a count other than
             ``num_scans``; the message names file and line.
     """
-    from hapose.datasets.kitti import read_pose_rows
-
     path = Path(path)
     rows = _rows(path, _POSE_RULE)
     if not rows:

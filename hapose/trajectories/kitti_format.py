@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import number_row, read_text_lines
+from hapose.datasets.text import number_row, read_text_lines
 from hapose.errors import InvalidDatasetError
 from hapose.geometry import from_kitti_rows, is_rigid, to_kitti_rows
 

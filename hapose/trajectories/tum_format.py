@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import read_text_lines
 from hapose.datasets.side_files import QUATERNION_NORM_ATOL, TUM_EXPECTED, read_tum_rows
+from hapose.datasets.text import read_text_lines
 from hapose.trajectories.kitti_format import renamed_for_hint, write_text_atomic
 
 
