@@ -27,7 +27,8 @@ def main() -> None:
     from drives import write_bag, write_cloud_folder
 
     from hapose.datasets.sim import simulate_sequence
-    from hapose.pipelines.preprocess import dask_client, run_preprocess
+    from hapose.pipelines.cluster import dask_client
+    from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess import load_preprocess_config
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -184,7 +184,8 @@ def main() -> None:
     args = ap.parse_args()
 
     from hapose.datasets import open_kitti
-    from hapose.pipelines.preprocess import dask_client, run_preprocess
+    from hapose.pipelines.cluster import dask_client
+    from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess import load_preprocess_config
 
     cfg = load_preprocess_config(args.config)

@@ -61,7 +61,7 @@ def kitti_tree(tmp_path: Path):
 @pytest.fixture(scope="session")
 def dask_client():
     """A two-worker local dask cluster shared by the tests that run the parallel pipeline."""
-    from hapose.pipelines.preprocess import dask_client as make_client
+    from hapose.pipelines.cluster import dask_client as make_client
 
     with make_client(workers=2) as client:
         yield client

@@ -132,7 +132,7 @@ def run_baseline(
         make_baseline,
     )
     from hapose.datasets import open_drive
-    from hapose.pipelines.preprocess import check_scheduler, dask_client, default_workers
+    from hapose.pipelines.cluster import check_scheduler, dask_client, default_workers
     from hapose.trajectories import TrajectoryRun
     from hapose.trajectories.files import check_format
 

@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
-import signal
-import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -28,7 +25,8 @@ from pathlib import Path
 
 from hapose.datasets import open_drive
 from hapose.datasets.kitti import KittiSequence, load_scan
-from hapose.errors import ConfigError, CorruptScanError
+from hapose.errors import CorruptScanError
+from hapose.pipelines.cluster import check_scheduler, dask_client
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
 from hapose.store.schema import shard_bounds
@@ -136,118 +134,6 @@ def store_shard(
             for step, sec in r.seconds.items():
                 totals[step] += sec
     return ShardOutcome(totals, unusable, written=True)
-
-
-def default_workers() -> int:
-    """All cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def resolve_workers(workers: int | None) -> int:
-    """Local workers for ``workers`` asked (``None``: all cores): more than the cores would only
-    make dask warn about starved processes, so they are capped there with one warning."""
-    cores = default_workers()
-    if workers is None:
-        return cores
-    if workers > cores:
-        logger.warning(
-            "--workers %d exceeds the %d core%s this process may use; capped at %d",
-            workers, cores, "" if cores == 1 else "s", cores,
-        )
-        return cores
-    return workers
-
-
-@contextlib.contextmanager
-def _sigint_blocked():
-    """Block SIGINT in this thread while worker processes start, so that they and the cluster's
-    threads inherit the block: Ctrl-C then reaches only the driver, which stops the cluster,
-    instead of printing a traceback from every worker. A Ctrl-C meanwhile is delivered after."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    from multiprocessing import resource_tracker
-
-    # The first spawned process starts multiprocessing's resource tracker, which unblocks SIGINT
-    # in the thread that started it (the cluster's event loop): start it here, beforehand.
-    resource_tracker.ensure_running()
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def check_scheduler(address: str) -> None:
-    """Check that a dask scheduler answers at ``address`` (``tcp://HOST:PORT``), before anything
-    is read or written: a client that cannot connect waits out its whole timeout, and then
-    fails noisily once more when it is collected.
-
-    Raises:
-        ConfigError: a malformed address, or nothing listening there.
-    """
-    import socket
-
-    from distributed.comm.addressing import get_address_host_port
-
-    try:
-        host, port = get_address_host_port(address)
-    except ValueError as exc:
-        raise ConfigError(f"--scheduler {address}: {exc}; give the scheduler's address, tcp://HOST:PORT") from None
-    try:
-        socket.create_connection((host, port), timeout=10).close()
-    except OSError as exc:
-        raise ConfigError(
-            f"--scheduler {address}: no dask scheduler answers there ({exc.strerror or exc}); start one with "
-            "'dask scheduler' (docs/scale-out.md) or give the address it printed"
-        ) from None
-
-
-@contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None):
-    """A dask.distributed client: a local cluster of ``workers`` single-threaded processes
-    (capped at the cores, :func:`resolve_workers`), or the existing cluster at ``scheduler``
-    (``tcp://HOST:PORT``)."""
-    from distributed import Client, LocalCluster
-
-    if scheduler:
-        check_scheduler(scheduler)
-        with Client(scheduler) as client:
-            yield client
-        return
-    n = resolve_workers(workers)
-    dask_log = logging.getLogger("distributed")
-    level = dask_log.level
-    try:
-        with contextlib.ExitStack() as stack:
-            with _sigint_blocked():
-                cluster = stack.enter_context(
-                    LocalCluster(
-                        n_workers=n,
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address="127.0.0.1:0",  # a free local port: never clashes with a running cluster
-                        silence_logs=logging.ERROR,
-                    )
-                )
-                client = stack.enter_context(Client(cluster))
-            try:
-                yield client
-            except KeyboardInterrupt:
-                # Ctrl-C: the futures in flight are cancelled and the scheduler may log at ERROR
-                # that it could not gather them; the one line the CLI prints says it all.
-                dask_log.setLevel(logging.CRITICAL)
-                raise
-            except BaseException:
-                # Stopped half-way (Ctrl-C, an error): the workers may be mid-task, and distributed
-                # warns about each one it has to kill; the caller reports what happened.
-                dask_log.setLevel(logging.ERROR)
-                raise
-    finally:
-        dask_log.setLevel(level)
 
 
 def _meta(seq, config: PreprocessConfig) -> SequenceMeta:
@@ -378,7 +264,7 @@ def _run_tasks(
     location = writer.location
     scan_keys: set[str] = set()
     shard_of: dict[str, tuple[str, list]] = {}
-    left = defaultdict(int)
+    left: defaultdict[str, int] = defaultdict(int)
     for seq, _ in todo:
         left[seq.name] += 1
     configs = {seq.name: sequence_config(seq, config) for seq, _ in todo}

@@ -195,12 +195,12 @@ def test_kitti_root_that_is_a_file(tmp_path):
 
 
 def test_workers_above_the_cores_are_capped_with_one_warning(tiny_kitti, tmp_path, monkeypatch):
-    import hapose.pipelines.preprocess as pp
+    import hapose.pipelines.cluster as cluster
 
-    monkeypatch.setattr(pp, "default_workers", lambda: 1)
+    monkeypatch.setattr(cluster, "default_workers", lambda: 1)
     r = invoke("preprocess", tiny_kitti, _store_of(tmp_path), "--config", "fast", "--workers", "64", "--quiet")
     assert r.exit_code == 0, r.output
     assert r.stderr == (
-        "WARNING hapose.pipelines.preprocess: --workers 64 exceeds the 1 core this process may use; capped at 1\n"
+        "WARNING hapose.pipelines.cluster: --workers 64 exceeds the 1 core this process may use; capped at 1\n"
     )
     assert r.stdout.splitlines()[-1].endswith(", 1 workers)")

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from hapose.datasets import open_kitti
-from hapose.pipelines.preprocess import dask_client, run_preprocess
+from hapose.pipelines.cluster import dask_client
+from hapose.pipelines.preprocess import run_preprocess
 from hapose.preprocess import load_preprocess_config, preprocess_scan
 from hapose.store import PoseStore
 
