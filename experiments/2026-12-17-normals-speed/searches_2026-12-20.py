@@ -14,7 +14,7 @@ import time
 import numpy as np
 import open3d as o3d
 
-from hapose.datasets.kitti import load_scan
+from hapose.datasets.kitti import read_scan_file
 from hapose.preprocess import load_preprocess_config, steps
 
 cfg = load_preprocess_config("paper")
@@ -22,7 +22,7 @@ r, k = cfg.normals.radius, cfg.normals.max_nn
 
 
 def points(path):
-    pts = steps.crop_range(load_scan(path), cfg.crop.min_range, cfg.crop.max_range)
+    pts = steps.crop_range(read_scan_file(path), cfg.crop.min_range, cfg.crop.max_range)
     pts = steps.correct_vertical_angle(pts, cfg.correction.angle_deg)
     return steps.voxel_downsample(pts, cfg.voxel.size)
 

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hapose.datasets.kitti import SCAN_ADVICE, KittiSequence, load_scan, open_kitti, scan_problem
+from hapose.datasets.kitti import SCAN_ADVICE, KittiSequence, open_kitti, read_scan_file, scan_problem
 from hapose.datasets.side_files import read_extrinsic, read_pose_file, read_timestamps
 from hapose.errors import ConfigError, CorruptScanError, DatasetNotFoundError, InvalidDatasetError
 from hapose.geometry import change_frame, relative_to_first
@@ -108,7 +108,7 @@ class ScanFiles:
     def load(self, i: int) -> np.ndarray:
         path = self.files[i]
         if path.suffix == ".bin":
-            return load_scan(path)
+            return read_scan_file(path)
         if self._generic is None:
             self._generic = _quiet(lambda: _kiss_dataset("generic", self.folder), self.folder)
         try:

@@ -125,14 +125,14 @@ class KittiSequence:
 
     def load_scan(self, index: int) -> np.ndarray:
         """Read scan ``index`` (0-based position, not frame id) as ``(N, 4)`` float32 x y z r."""
-        return load_scan(self.scan_paths[index])
+        return read_scan_file(self.scan_paths[index])
 
     def scan_origin(self, index: int) -> str:
         """Where scan ``index`` comes from, for messages."""
         return str(self.scan_paths[index])
 
 
-def load_scan(path: Path | str) -> np.ndarray:
+def read_scan_file(path: Path | str) -> np.ndarray:
     """Read one Velodyne ``.bin`` through pykitti, checking its size first.
 
     Returns:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapose.datasets import open_drive
-from hapose.datasets.kitti import KittiSequence, load_scan
+from hapose.datasets.kitti import KittiSequence, read_scan_file
 from hapose.errors import CorruptScanError
 from hapose.pipelines.cluster import check_scheduler, dask_client
 from hapose.preprocess.config import PreprocessConfig
@@ -84,7 +84,7 @@ def process_scan(path: str, frame_id: int, config: PreprocessConfig) -> ScanResu
     Open3D parallelises with TBB, which ignores ``OMP_NUM_THREADS``; the parallelism here comes
     from the dask workers, so each task keeps Open3D to one thread instead of oversubscribing.
     """
-    return process_points(load_scan(path), path, frame_id, config)
+    return process_points(read_scan_file(path), path, frame_id, config)
 
 
 def process_points(raw, origin: str, frame_id: int, config: PreprocessConfig) -> ScanResult | UnusableScan:

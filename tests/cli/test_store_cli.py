@@ -6,7 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
-from hapose.datasets.kitti import load_scan
+from hapose.datasets.kitti import read_scan_file
 from hapose.preprocess import load_preprocess_config, preprocess_scan
 from hapose.store import PoseStore
 
@@ -57,7 +57,7 @@ def test_skip_bad_scans_records_the_scan_as_missing(kitti_bad, tmp_path):
     assert seq.num_points[0] == 0
     np.testing.assert_array_equal(seq.points[0], 0)
     cfg = load_preprocess_config("fast")
-    good = preprocess_scan(load_scan(root / "sequences/00/velodyne/000001.bin"), 1, cfg)
+    good = preprocess_scan(read_scan_file(root / "sequences/00/velodyne/000001.bin"), 1, cfg)
     np.testing.assert_array_equal(seq.points[1], good.points)
     assert seq.poses_velo.shape == (2, 4, 4)  # the GT of the missing scan is kept
     r = invoke("inspect", store, "--verify", "--quiet")

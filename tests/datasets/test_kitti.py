@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hapose.datasets.kitti import load_scan, open_kitti, parse_sequences
+from hapose.datasets.kitti import open_kitti, parse_sequences, read_scan_file
 from hapose.errors import CorruptScanError, DatasetNotFoundError, InvalidDatasetError
 
 
@@ -111,7 +111,7 @@ def test_corrupt_scan_real(kitti_bad):
         open_kitti(root)
     assert str(exc.value) == message
     with pytest.raises(CorruptScanError):
-        load_scan(path)
+        read_scan_file(path)
     seq = open_kitti(root, skip_bad_scans=True)[0]
     # the reason kept for the store: what is wrong, without the advice to skip it
     assert seq.bad_scans == {

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hapose.datasets import sim
-from hapose.datasets.kitti import load_scan, open_kitti
+from hapose.datasets.kitti import open_kitti, read_scan_file
 from hapose.errors import ConfigError
 from hapose.geometry import inverse, is_rigid
 
@@ -25,7 +25,7 @@ def _range_elev(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _all_points(paths) -> np.ndarray:
-    return np.concatenate([load_scan(p) for p in paths])
+    return np.concatenate([read_scan_file(p) for p in paths])
 
 
 # --- the KITTI layout --------------------------------------------------------------------------
