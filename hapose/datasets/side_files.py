@@ -15,7 +15,7 @@ import numpy as np
 
 from hapose.datasets.text import number_row, read_pose_rows, read_text_lines
 from hapose.errors import InvalidDatasetError
-from hapose.geometry import is_rigid
+from hapose.geometry import change_frame, is_rigid, relative_to_first
 
 _POSE_RULE = ("a pose file holds one pose per scan: KITTI rows of 12 numbers or TUM rows "
               "'timestamp tx ty tz qx qy qz qw'")
@@ -93,6 +93,18 @@ def read_pose_file(path: str | Path, num_scans: int | None = None) -> tuple[np.n
         raise InvalidDatasetError(f"{path} has {len(T)} poses but the drive holds {num_scans} scans; "
                                   "a pose file needs one line per scan")
     return T, times
+
+
+def read_gt(path: Path, num_scans: int, T_cam0_velo: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """A drive's ground-truth file (:func:`read_pose_file`) as the LiDAR's poses.
+
+    Returns:
+        ``(poses_velo, timestamps)``: ``(F, 4, 4)`` ``T_velo0_veloi`` relative to the first scan,
+        and the TUM file's ``(F,)`` seconds (None for KITTI rows).
+    """
+    T_world_i, times = read_pose_file(path, num_scans)
+    # GT is of the camera when a calibration says where it is (KITTI's convention), else of the sensor
+    return relative_to_first(change_frame(T_world_i, T_cam0_velo)), times
 
 
 #: How far ``|q|`` may be from 1 (a quaternion is normalised within it): kiss-icp writes 4

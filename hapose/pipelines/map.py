@@ -95,7 +95,8 @@ def open_drive(drive: str | Path, sequence: str, drive_options: dict | None = No
     from hapose.datasets import KittiSequence, open_sequence
 
     seq = open_sequence(drive, sequence, **(drive_options or {}))
-    where = str(seq.sequence_dir / "velodyne") if isinstance(seq, KittiSequence) else str(seq.path)
+    # a drive of another format is one sequence: its scans are at the drive's path
+    where = str(seq.sequence_dir / "velodyne") if isinstance(seq, KittiSequence) else str(Path(drive).expanduser())
     return MapDrive(name=seq.name, num_scans=len(seq), T_cam0_velo=seq.T_cam0_velo, scans=where,
                     load_scan=seq.load_scan)
 

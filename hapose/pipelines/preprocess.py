@@ -64,7 +64,7 @@ class PreprocessReport:
 
 
 UNUSABLE_ADVICE = "check the scan against the KITTI archive, or pass --skip-bad-scans to record it as missing"
-#: The same for a drive of another format (:mod:`hapose.datasets.drives`).
+#: The same for a drive of another format (:mod:`hapose.datasets.formats`).
 UNUSABLE_ADVICE_OTHER = "check the scan in its drive, or pass --skip-bad-scans to record it as missing"
 
 

@@ -1,125 +1,64 @@
-"""Drives that are not in the KITTI layout (folders of point clouds, ROS bags), written here from a
-simulated KITTI drive, read back through :func:`hapose.datasets.open_drive` and compared with the
-KITTI reader's scans, times and GT."""
+"""The one door to every drive format (:mod:`hapose.datasets.drives`): :func:`detect_format` tells
+each registered format from its layout, :func:`open_drive` checks the options against the format's
+and gives :class:`~hapose.datasets.drive.Drive` sequences; what a format reads is tested beside its
+module (``formats/``)."""
 
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
-import numpy as np
 import pytest
-from drives import simulated_root, write_bag, write_cloud_folder
+from drives import write_bag, write_cloud_folder
 
-from hapose.datasets import detect_format, open_drive, open_kitti
+from hapose.datasets import Drive, DriveSequence, KittiSequence, detect_format, open_drive, open_sequence
 from hapose.errors import ConfigError, DatasetNotFoundError, InvalidDatasetError
 
-FRAMES = 8
 
-
-@pytest.fixture(scope="module")
-def sim_root(tmp_path_factory) -> Path:
-    return simulated_root(tmp_path_factory, FRAMES, seed=5)
-
-
-@pytest.fixture(scope="module")
-def kitti_seq(sim_root):
-    (seq,) = open_kitti(sim_root, ["00"])
-    return seq
-
-
-@pytest.mark.parametrize("suffix", [".bin", ".ply", ".pcd"])
-def test_folder_scans_times_and_tum_gt_equal_the_kitti_drive(sim_root, kitti_seq, tmp_path, suffix):
-    folder = write_cloud_folder(sim_root, tmp_path / "drive", suffix)
-    assert detect_format(folder) == "folder"
-    (seq,) = open_drive(folder)
-    assert (seq.name, seq.source, len(seq)) == ("00", "point-cloud-folder", FRAMES)
-    for i in (0, 3, FRAMES - 1):
-        got, want = seq.load_scan(i), kitti_seq.load_scan(i)
-        assert got.shape == want.shape and got.dtype == np.float32
-        np.testing.assert_array_equal(got[:, :3], want[:, :3])
-        # .bin keeps KITTI's reflectance; .ply/.pcd carry none and read 0
-        np.testing.assert_array_equal(got[:, 3], want[:, 3] if suffix == ".bin" else 0.0)
-    np.testing.assert_allclose(seq.timestamps, kitti_seq.timestamps, atol=1e-6)
-    np.testing.assert_allclose(seq.poses_velo, kitti_seq.poses_velo, atol=1e-9)
-    np.testing.assert_array_equal(seq.T_cam0_velo, np.eye(4))
-    assert seq.assumed == {"T_cam0_velo": "identity: no calib.txt, the scans are taken as in the sensor frame"}
-    # neither gets KITTI's fix: a folder is not KITTI's own data, and the KITTI layout here is a
-    # simulated drive's (simulate/00.json says so), whose scans have no elevation error
-    assert seq.kitti_correction is False and kitti_seq.kitti_correction is False and kitti_seq.simulated
-
-
-def test_folder_with_calib_reads_camera_gt_in_kitti_rows(sim_root, kitti_seq, tmp_path):
-    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".bin", gt="kitti", calib=True)
-    (seq,) = open_drive(folder, format="folder", name="07")
-    assert seq.name == "07" and seq.assumed == {}
-    np.testing.assert_allclose(seq.T_cam0_velo, kitti_seq.T_cam0_velo)
-    np.testing.assert_allclose(seq.poses_velo, kitti_seq.poses_velo, atol=1e-9)
-
-
-def test_folder_without_side_files_is_10_hz_in_the_sensor_frame_and_says_so(sim_root, tmp_path):
-    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".pcd", times=False, gt=None)
-    (seq,) = open_drive(folder)
-    np.testing.assert_allclose(seq.timestamps, np.arange(FRAMES) * 0.1)
-    assert seq.poses_velo is None
-    assert seq.assumed == {
-        "T_cam0_velo": "identity: no calib.txt, the scans are taken as in the sensor frame",
-        "timestamps": "10 Hz from the file order: no timestamps file",
-    }
-
-
-def test_folder_tum_gt_gives_the_timestamps_when_there_is_no_times_file(sim_root, kitti_seq, tmp_path):
-    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".bin", times=False)
-    (seq,) = open_drive(folder)
-    np.testing.assert_allclose(seq.timestamps, kitti_seq.timestamps, atol=1e-6)
-    assert "timestamps" not in seq.assumed
-
-
-def test_folder_files_sort_naturally(sim_root, kitti_seq, tmp_path):
-    # scan_10 after scan_9, not after scan_1
-    folder = tmp_path / "drive"
-    folder.mkdir()
-    for i in range(12):
-        shutil.copy(kitti_seq.scan_paths[i % FRAMES], folder / f"scan_{i}.bin")
-    (seq,) = open_drive(folder)
-    assert [p.name for p in seq.scans.files][8:11] == ["scan_8.bin", "scan_9.bin", "scan_10.bin"]
-
-
-@pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite", "ros2-mcap"])
-def test_bag_scans_and_times_equal_the_kitti_drive(sim_root, kitti_seq, tmp_path, kind):
-    bag = write_bag(sim_root, tmp_path / ("drive.bag" if kind == "ros1" else "drive"), kind)
-    assert detect_format(bag) == "rosbag"
-    (seq,) = open_drive(bag)
-    assert (seq.source, len(seq), seq.random_access) == ("rosbag", FRAMES, False)
-    np.testing.assert_allclose(seq.timestamps - seq.timestamps[0], np.arange(FRAMES) * 0.1, atol=1e-6)
-    assert seq.timestamps[0] == pytest.approx(1.7e9)
-    # in order, out of order (reopens the bag) and a re-read of a recent scan (kept)
-    for i in (0, 1, 5, 2, 5, FRAMES - 1):
-        np.testing.assert_array_equal(seq.load_scan(i)[:, :3], kitti_seq.load_scan(i)[:, :3])
-    assert seq.poses_velo is None
-    assert seq.assumed == {"T_cam0_velo": "identity: a bag carries no calibration here, the scans are taken as in "
-                                          "the sensor frame"}
-
-
-def test_bag_topic_is_asked_for_when_several_and_checked(sim_root, tmp_path):
-    bag = write_bag(sim_root, tmp_path / "two.bag", "ros1", topics=("/lidar_front", "/lidar_top"))
-    with pytest.raises(ConfigError) as e:
-        open_drive(bag)
-    assert str(e.value) == (f"{bag} has 2 sensor_msgs/msg/PointCloud2 topics (/lidar_front, /lidar_top); name one "
-                            "with --topic")
-    with pytest.raises(ConfigError) as e:
-        open_drive(bag, topic="/points")
-    assert str(e.value) == (f"--topic /points: {bag} has no such sensor_msgs/msg/PointCloud2 topic; it has "
-                            "/lidar_front, /lidar_top")
-    (seq,) = open_drive(bag, topic="/lidar_top")
-    assert len(seq) == FRAMES
-
-
-def test_bag_with_gt_file(sim_root, kitti_seq, tmp_path):
+def test_detect_picks_each_registered_format(sim_root, tmp_path):
+    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".pcd")
     bag = write_bag(sim_root, tmp_path / "drive.bag", "ros1")
-    gt = write_cloud_folder(sim_root, tmp_path / "side", ".bin") / "poses.txt"
-    (seq,) = open_drive(bag, gt=gt)
-    np.testing.assert_allclose(seq.poses_velo, kitti_seq.poses_velo, atol=1e-9)
+    ros2 = write_bag(sim_root, tmp_path / "ros2", "ros2-sqlite")
+    split = tmp_path / "split"
+    split.mkdir()
+    shutil.copy(bag, split / "part_0.bag")
+    shutil.copy(folder / "scan_0.pcd", split / "scan_0.pcd")  # a bag beside point clouds is a bag
+    assert [detect_format(p) for p in (sim_root, folder, bag, ros2, split)] == [
+        "kitti", "folder", "rosbag", "rosbag", "rosbag"
+    ]
+
+
+def test_a_ros2_storage_file_names_its_bag_folder(sim_root, tmp_path):
+    ros2 = write_bag(sim_root, tmp_path / "ros2", "ros2-sqlite")
+    (storage,) = ros2.glob("*.db3")
+    with pytest.raises(InvalidDatasetError) as e:
+        detect_format(storage)
+    assert str(e.value) == (f"{storage} is the storage file of the ROS 2 bag {ros2}; give the bag's folder (with "
+                            "metadata.yaml) as the drive")
+
+
+def test_every_format_gives_a_drive(sim_root, tmp_path):
+    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".bin")
+    bag = write_bag(sim_root, tmp_path / "drive.bag", "ros1")
+    drives = [*open_drive(sim_root), *open_drive(folder), *open_drive(bag)]
+    assert [type(d) for d in drives] == [KittiSequence, DriveSequence, DriveSequence]
+    assert all(isinstance(d, Drive) for d in drives)
+    assert [d.source for d in drives] == ["kitti-odometry", "point-cloud-folder", "rosbag"]
+    # one sequence of each: a KITTI root's by --sequences, any other drive read as that sequence
+    assert [open_sequence(p, "03").name for p in (folder, bag)] == ["03", "03"]
+    assert open_sequence(sim_root, "00", format="kitti").fingerprint == drives[0].fingerprint
+
+
+def test_a_file_that_is_no_drive_lists_the_formats(tmp_path):
+    path = tmp_path / "odometry.zip"
+    path.write_bytes(b"PK")
+    with pytest.raises(InvalidDatasetError) as e:
+        detect_format(path)
+    assert str(e.value) == (
+        f"{path} is a file, not a drive hapose reads; it reads kitti (the KITTI odometry layout, "
+        "ROOT/sequences/XX/velodyne/NNNNNN.bin); folder (a folder of point clouds, one .bin, .ply or .pcd file a "
+        "scan); rosbag (a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml with .db3 or .mcap) with PointCloud2 "
+        "messages); name the format with --drive-format"
+    )
 
 
 def test_unknown_layout_lists_the_formats(tmp_path):
@@ -130,10 +69,11 @@ def test_unknown_layout_lists_the_formats(tmp_path):
         f"{tmp_path} is not a drive hapose reads; it reads kitti (the KITTI odometry layout, "
         "ROOT/sequences/XX/velodyne/NNNNNN.bin); folder (a folder of point clouds, one .bin, .ply or .pcd file a "
         "scan); rosbag (a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml with .db3 or .mcap) with PointCloud2 "
-        "messages); name the format with --format"
+        "messages); name the format with --drive-format"
     )
     with pytest.raises(DatasetNotFoundError, match="does not exist; expected a drive"):
         open_drive(tmp_path / "nope")
+
 
 
 def test_options_that_do_not_fit_the_format(sim_root, tmp_path):
@@ -147,26 +87,6 @@ def test_options_that_do_not_fit_the_format(sim_root, tmp_path):
                             "sequence: name it with --name")
     with pytest.raises(ConfigError, match=r"--name 'seven': expected two digits"):
         open_drive(folder, name="seven")
-    with pytest.raises(ConfigError, match=r"--format 'las': expected one of kitti, folder, rosbag"):
+    with pytest.raises(ConfigError) as e:
         open_drive(folder, format="las")
-
-
-def test_bad_folders_are_one_line(sim_root, tmp_path):
-    folder = write_cloud_folder(sim_root, tmp_path / "drive", ".bin")
-    (folder / "extra.pcd").write_bytes(b"")
-    with pytest.raises(InvalidDatasetError) as e:
-        open_drive(folder)
-    assert str(e.value) == f"{folder} mixes .bin, .pcd files; a drive folder holds scans of one format (move the " \
-                           "others out)"
-    (folder / "extra.pcd").unlink()
-    (folder / "times.txt").write_text("0.0\n0.1\n")
-    with pytest.raises(InvalidDatasetError) as e:
-        open_drive(folder)
-    assert str(e.value) == (f"{folder / 'times.txt'} has 2 timestamps but the drive holds {FRAMES} scans; a "
-                            "timestamps file needs one line per scan")
-    (folder / "times.txt").unlink()
-    lines = (folder / "poses.txt").read_text().splitlines()
-    lines[3] = lines[3].rsplit(" ", 1)[0] + " 3.0"  # qw = 3: not a unit quaternion
-    (folder / "poses.txt").write_text("\n".join(lines) + "\n")
-    with pytest.raises(InvalidDatasetError, match=r"poses.txt:4 has a quaternion of norm [\d.]+; TUM rotations"):
-        open_drive(folder)
+    assert str(e.value) == "--drive-format 'las': expected one of kitti, folder, rosbag"

@@ -57,7 +57,7 @@ def test_folder_with_the_fast_preset_equals_the_kitti_layout_without_the_fix(sim
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-mcap"])
 def test_bag_gives_the_kitti_layouts_geometry(sim_root, kitti_store, dask_client, tmp_path, kind, monkeypatch):
-    from hapose.datasets.drives import BagScans
+    from hapose.datasets.formats.rosbag import BagScans
 
     bag = write_bag(sim_root, tmp_path / ("drive.bag" if kind == "ros1" else "drive"), kind)
     reads = []
