@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from hapose.cli.common import handle_errors, setup_logging
+from hapose.cli.drive_format import deprecated_format_option, drive_format_option, resolve_drive_format
 
 
 @handle_errors(interrupted="interrupted: no map written; re-run the same command")
@@ -28,9 +29,8 @@ def map_(
     sharpness: bool = typer.Option(
         False, "--sharpness", help="Also print the map's mean point-to-plane spread (m; lower is sharper)."
     ),
-    drive_format: str | None = typer.Option(
-        None, "--format", "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
-    ),
+    drive_format: str | None = drive_format_option(),
+    format_deprecated: str | None = deprecated_format_option(),
     topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
@@ -39,9 +39,10 @@ def map_(
     from hapose.pipelines.map import run_map
 
     setup_logging(verbose)
+    layout = resolve_drive_format(drive_format, format_deprecated)
     r = run_map(drive, poses_dir, sequence, out, voxel=voxel, max_range=max_range, every=every,
                 sharpness=sharpness, progress=not quiet,
-                drive_options={k: v for k, v in {"format": drive_format, "topic": topic}.items() if v is not None})
+                drive_options={k: v for k, v in {"format": layout, "topic": topic}.items() if v is not None})
     typer.echo(
         f"sequence {r.sequence}: {r.scans} of {r.num_scans} scans, {r.points:,} points in {r.voxels:,} voxels of "
         f"{r.voxel:g} m, {r.seconds:.1f} s ({r.scans_per_second:.1f} scans/s) -> {r.path}, {r.trajectory_path}"

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from hapose.cli.common import handle_errors, setup_logging
+from hapose.cli.drive_format import deprecated_format_option, drive_format_option, resolve_drive_format
 
 
 @handle_errors
@@ -43,9 +44,8 @@ def render(
         "'hapose evaluate' reads them), or with one pose file; repeat for more."),
     out: Path = typer.Option(..., "--out", "-o", help="The PNG to write."),
     max_range: float = typer.Option(40.0, "--max-range", help="Draw points up to this range (m)."),
-    drive_format: str | None = typer.Option(
-        None, "--format", "--drive-format", help="kitti, folder or rosbag; default: told from the layout."
-    ),
+    drive_format: str | None = drive_format_option(),
+    format_deprecated: str | None = deprecated_format_option(),
     topic: str | None = typer.Option(None, "--topic", help="rosbag: the PointCloud2 topic (when it has several)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
@@ -53,7 +53,8 @@ def render(
     from hapose.pipelines.render import run_render
 
     setup_logging(verbose)
-    options = {k: v for k, v in {"format": drive_format, "topic": topic}.items() if v is not None}
+    layout = resolve_drive_format(drive_format, format_deprecated)
+    options = {k: v for k, v in {"format": layout, "topic": topic}.items() if v is not None}
     result = run_render(drive, sequence, start, out, window=window, poses=poses or [], max_range=max_range,
                         drive_options=options)
     for name, (t, r) in result.window_ape.items():

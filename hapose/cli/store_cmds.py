@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from hapose.cli.common import handle_errors, human_bytes, setup_logging, storage_option_param, storage_options
+from hapose.cli.drive_format import deprecated_format_option, drive_format_option, resolve_drive_format
 
 
 @handle_errors
@@ -20,9 +21,8 @@ def preprocess(
     sequences: str | None = typer.Option(
         None, "--sequences", "-s", help="KITTI: sequences, e.g. 00,07 or 00-10; default all."
     ),
-    drive_format: str | None = typer.Option(
-        None, "--format", "-f", help="kitti, folder or rosbag (docs/drives.md); default: told from the layout."
-    ),
+    drive_format: str | None = drive_format_option(),
+    format_deprecated: str | None = deprecated_format_option("-f"),
     name: str | None = typer.Option(
         None, "--name", help="folder, rosbag: the two-digit sequence name the drive is stored under (default 00)."
     ),
@@ -60,9 +60,10 @@ def preprocess(
     from hapose.preprocess.config import load_preprocess_config
 
     setup_logging(verbose)
+    layout = resolve_drive_format(drive_format, format_deprecated)
     options_of_store = storage_options(storage_option)
     cfg = load_preprocess_config(config)
-    options = {"format": drive_format, "name": name, "topic": topic, "timestamps": timestamps, "gt": gt}
+    options = {"format": layout, "name": name, "topic": topic, "timestamps": timestamps, "gt": gt}
     report = run_preprocess(
         drive,
         store,

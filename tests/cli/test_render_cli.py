@@ -86,13 +86,14 @@ def test_a_folder_drive_renders_as_its_kitti_sequence(kitti_sample, tmp_path):
     assert out.stat().st_size > 10_000
     r = invoke("render", folder, "-s", "00", "--start", 0, "--topic", "/points", "--out", tmp_path / "x.png")
     assert (r.exit_code, r.stderr) == (2, f"error: --topic does not apply to a folder drive ({folder})\n")
-    for option in ("--format", "--drive-format"):
-        r = invoke("render", folder, "-s", "00", "--start", 0, option, "rosbag", "--out", tmp_path / "x.png")
-        assert (r.exit_code, r.stderr) == (
-            2,
-            f"error: {folder} holds no .bag file and no metadata.yaml; expected a ROS 1 .bag file or a ROS 2 bag "
-            "folder (metadata.yaml with .db3 or .mcap) with PointCloud2 messages\n",
-        ), option
+    no_bag = (f"error: {folder} holds no .bag file and no metadata.yaml; expected a ROS 1 .bag file or a ROS 2 bag "
+              "folder (metadata.yaml with .db3 or .mcap) with PointCloud2 messages\n")
+    r = invoke("render", folder, "-s", "00", "--start", 0, "--drive-format", "rosbag", "--out", tmp_path / "x.png")
+    assert (r.exit_code, r.stderr) == (2, no_bag)
+    r = invoke("render", folder, "-s", "00", "--start", 0, "--format", "rosbag", "--out", tmp_path / "x.png")
+    assert (r.exit_code, r.stderr) == (
+        2, "warning: --format is deprecated for the drive layout; use --drive-format\n" + no_bag
+    )
     assert not (tmp_path / "x.png").exists()
 
 

@@ -191,7 +191,7 @@ def test_kitti_root_that_is_a_file(tmp_path):
     r = invoke("preprocess", root, _store_of(tmp_path))
     assert r.exit_code == 2
     assert r.stderr.startswith(f"error: {root} is a file, not a drive hapose reads; it reads kitti (the KITTI ")
-    assert r.stderr.endswith("; name the format with --format\n") and r.stderr.count("\n") == 1
+    assert r.stderr.endswith("; name the format with --drive-format\n") and r.stderr.count("\n") == 1
 
 
 def test_workers_above_the_cores_are_capped_with_one_warning(tiny_kitti, tmp_path, monkeypatch):

@@ -1,0 +1,44 @@
+"""``--drive-format``, the drive layout option of ``preprocess``, ``map`` and ``render``
+(``baseline`` declares its own), and ``--format``, its deprecated name there: still read, with one
+warning line on stderr. (``--format`` of ``predict``, ``baseline`` and ``evaluate`` is the pose
+file format, another option.)"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import typer
+
+from hapose.errors import ConfigError
+
+#: The formats of :mod:`hapose.datasets.formats`' registry (a test keeps the two the same; the
+#: registry is not imported here, so that ``hapose --help`` stays quick).
+DRIVE_FORMAT_HELP = "kitti, folder or rosbag (docs/drives.md); default: told from the layout."
+DEPRECATED = "warning: --format is deprecated for the drive layout; use --drive-format"
+
+
+def drive_format_option() -> Any:
+    """The ``--drive-format`` option."""
+    return typer.Option(None, "--drive-format", help=DRIVE_FORMAT_HELP)
+
+
+def deprecated_format_option(*short: str) -> Any:
+    """``--format`` (and ``short`` names, ``-f``) for the drive layout, hidden from the help."""
+    return typer.Option(None, "--format", *short, hidden=True, help="Deprecated: use --drive-format.")
+
+
+def resolve_drive_format(given: str | None, deprecated: str | None) -> str | None:
+    """The drive layout asked for: ``--drive-format``, else the deprecated ``--format`` (one warning
+    line on stderr when it is used).
+
+    Raises:
+        ConfigError: both were given.
+    """
+    if deprecated is None:
+        return given
+    typer.echo(DEPRECATED, err=True)
+    if given is not None:
+        raise ConfigError(
+            f"--format {deprecated} and --drive-format {given} both name the drive layout; give --drive-format only"
+        )
+    return deprecated
