@@ -72,7 +72,7 @@ def parse_sequences(spec: str | None) -> list[str] | None:
 
 @dataclass(frozen=True)
 class KittiSequence:
-    """One validated KITTI odometry sequence.
+    """One validated KITTI odometry sequence, a :class:`~hapose.datasets.drive.Drive`.
 
     Attributes:
         root: the KITTI root.
@@ -107,7 +107,7 @@ class KittiSequence:
     def sequence_dir(self) -> Path:
         return self.root / "sequences" / self.name
 
-    #: What :func:`hapose.datasets.open_drive` gives of every format: the source's name, what was
+    #: What every format gives (the :class:`~hapose.datasets.drive.Drive` protocol): the source's name, what was
     #: assumed for lack of a file (nothing, here), whether KITTI's vertical-angle fix applies
     #: (:attr:`kitti_correction`) and whether scans may be read in any order at no cost.
     source = "kitti-odometry"
