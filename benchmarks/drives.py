@@ -22,7 +22,8 @@ from pathlib import Path
 
 def main() -> None:
     from hapose.datasets.sim import simulate_sequence, write_bag, write_cloud_folder
-    from hapose.pipelines.preprocess import dask_client, run_preprocess
+    from hapose.pipelines.cluster import dask_client
+    from hapose.pipelines.preprocess import run_preprocess
     from hapose.preprocess import load_preprocess_config
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

@@ -6,7 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
-from hapose.datasets.kitti import load_scan
+from hapose.datasets.kitti import read_scan_file
 from hapose.preprocess import load_preprocess_config, preprocess_scan
 from hapose.store import PoseStore
 
@@ -57,7 +57,7 @@ def test_skip_bad_scans_records_the_scan_as_missing(kitti_bad, tmp_path):
     assert seq.num_points[0] == 0
     np.testing.assert_array_equal(seq.points[0], 0)
     cfg = load_preprocess_config("fast")
-    good = preprocess_scan(load_scan(root / "sequences/00/velodyne/000001.bin"), 1, cfg)
+    good = preprocess_scan(read_scan_file(root / "sequences/00/velodyne/000001.bin"), 1, cfg)
     np.testing.assert_array_equal(seq.points[1], good.points)
     assert seq.poses_velo.shape == (2, 4, 4)  # the GT of the missing scan is kept
     r = invoke("inspect", store, "--verify", "--quiet")
@@ -191,16 +191,16 @@ def test_kitti_root_that_is_a_file(tmp_path):
     r = invoke("preprocess", root, _store_of(tmp_path))
     assert r.exit_code == 2
     assert r.stderr.startswith(f"error: {root} is a file, not a drive hapose reads; it reads kitti (the KITTI ")
-    assert r.stderr.endswith("; name the format with --format\n") and r.stderr.count("\n") == 1
+    assert r.stderr.endswith("; name the format with --drive-format\n") and r.stderr.count("\n") == 1
 
 
 def test_workers_above_the_cores_are_capped_with_one_warning(tiny_kitti, tmp_path, monkeypatch):
-    import hapose.pipelines.preprocess as pp
+    import hapose.pipelines.cluster as cluster
 
-    monkeypatch.setattr(pp, "default_workers", lambda: 1)
+    monkeypatch.setattr(cluster, "default_workers", lambda: 1)
     r = invoke("preprocess", tiny_kitti, _store_of(tmp_path), "--config", "fast", "--workers", "64", "--quiet")
     assert r.exit_code == 0, r.output
     assert r.stderr == (
-        "WARNING hapose.pipelines.preprocess: --workers 64 exceeds the 1 core this process may use; capped at 1\n"
+        "WARNING hapose.pipelines.cluster: --workers 64 exceeds the 1 core this process may use; capped at 1\n"
     )
     assert r.stdout.splitlines()[-1].endswith(", 1 workers)")
