@@ -81,7 +81,7 @@ class reading:
         self.mode = mode
 
     def __enter__(self):
-        from hapose.store.reader import StoredSequence
+        from hapose.store import StoredSequence
 
         self.scan, self.checks = StoredSequence.scan, StoredSequence.read_checks
         if self.mode == "plain":
@@ -90,7 +90,7 @@ class reading:
             StoredSequence.read_checks = property(lambda seq: ("checksums",))
 
     def __exit__(self, *exc):
-        from hapose.store.reader import StoredSequence
+        from hapose.store import StoredSequence
 
         StoredSequence.scan, StoredSequence.read_checks = self.scan, self.checks
 

@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from hapose.errors import ConfigError, StoreError
+from hapose.store.advice import CREATE_BUCKET, HTTP_IS_READ_ONLY, ZIP_IS_READ_ONLY, ZIP_ORIGIN, remote_advice
+from hapose.store.transport import error_phrase
 
 #: Protocols a store can be read from but never written to: HTTP has no writes (nor listings).
 READ_ONLY_PROTOCOLS = ("http", "https")
@@ -201,11 +203,9 @@ def _zip_store(path: Path, read_only: bool):
     from hapose.errors import StoreNotFoundError
 
     if not read_only:
-        raise StoreError(
-            f"{path}: a zip store can only be read; preprocess into a folder, then 'hapose publish' it to a .zip"
-        )
+        raise StoreError(f"{path}: a zip store can only be read; {ZIP_IS_READ_ONLY}")
     if not path.is_file():
-        raise StoreNotFoundError(f"{path} does not exist; a zip store is a file written by 'hapose publish'")
+        raise StoreNotFoundError(f"{path} does not exist; {ZIP_ORIGIN}")
     try:
         return ZipStore(path, mode="r")
     except Exception as exc:  # zipfile.BadZipFile and friends
@@ -214,10 +214,7 @@ def _zip_store(path: Path, read_only: bool):
 
 def read_only_error(location: str) -> StoreError:
     """The line for writing to an ``http(s)://`` store."""
-    return StoreError(
-        f"{location}: an {url_protocol(location)}:// store can only be read; preprocess into a folder or an s3:// "
-        "URL, then serve that"
-    )
+    return StoreError(f"{location}: an {url_protocol(location)}:// store can only be read; {HTTP_IS_READ_ONLY}")
 
 
 def url_filesystem(location: str, storage_options: dict[str, Any] | None = None):
@@ -259,20 +256,7 @@ def remote_call(location: str, doing: str, fn, *args, **kwargs):
     except (FileNotFoundError, StoreError):
         raise
     except Exception as exc:
-        raise StoreError(f"{location} cannot be {doing} ({remote_reason(exc)}); {remote_advice(location)}") from None
-
-
-def remote_advice(location: str) -> str:
-    """What to check when a URL store cannot be reached."""
-    if is_read_only_url(location):
-        return "check the URL and that its server is up (docs/scale-out.md)"
-    return "check the URL, --storage-option endpoint_url and the credentials (docs/scale-out.md)"
-
-
-def remote_reason(exc: BaseException) -> str:
-    """A remote filesystem's exception as a short phrase on one line."""
-    text = " ".join(str(exc).split()).split(". ")[0].rstrip(".")
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+        raise StoreError(f"{location} cannot be {doing} ({error_phrase(exc)}); {remote_advice(location)}") from None
 
 
 def zip_path(location: str | Path) -> Path | None:
@@ -381,10 +365,7 @@ def make_folder(location: str, storage_options: dict[str, Any] | None = None) ->
         bucket = root.split("/", 1)[0]
         # s3fs would create a missing bucket, in its default region and with its default policy
         if url_protocol(location) in BUCKET_PROTOCOLS and not remote_call(location, "read", fs.exists, bucket):
-            raise StoreError(
-                f"{location}: bucket {bucket} does not exist; create it first (or check --storage-option "
-                "endpoint_url and the credentials)"
-            )
+            raise StoreError(f"{location}: bucket {bucket} does not exist; {CREATE_BUCKET}")
         remote_call(location, "created", fs.makedirs, root, exist_ok=True)
         return
     try:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from hapose.errors import StoreError, StoreLockedError
+from hapose.store.advice import locked_by_holder, locked_without_record
 from hapose.store.location import local_path, os_error_line, url_filesystem
 
 logger = logging.getLogger(__name__)
@@ -210,12 +211,11 @@ class StoreLock:
         if not holder:
             return (
                 f"{self.location} is locked by another writer ({self.display} holds no valid lock record); "
-                f"if no 'hapose preprocess' is writing it, delete {self.display} and run again"
+                f"{locked_without_record(self.display)}"
             )
         return (
             f"{self.location} is being written by another hapose process (pid {holder.get('pid')} on "
-            f"{holder.get('host')}, since {holder.get('since')}); wait for it to finish, or if that process "
-            f"is no longer running, delete {self.display} and run again"
+            f"{holder.get('host')}, since {holder.get('since')}); {locked_by_holder(self.display)}"
         )
 
     def release(self) -> None:

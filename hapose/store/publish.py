@@ -22,7 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hapose.errors import OutputError, StoreError
+from hapose.store.advice import FINISH_STORE, PUBLISH_AGAIN
 from hapose.store.location import is_url, list_location, open_zarr_store, zip_path
+from hapose.store.nodes import sync
 
 logger = logging.getLogger(__name__)
 
@@ -44,32 +46,26 @@ class PublishReport:
     seconds: float = 0.0
 
 
-def _sync(coro):
-    from zarr.core.sync import sync
-
-    return sync(coro)
-
-
 def _keys(store, prefix: str) -> list[str]:
     async def collect():
         return [k async for k in store.list_prefix(prefix)]
 
-    return sorted(_sync(collect()))
+    return sorted(sync(collect()))
 
 
 def _get(store, key: str) -> bytes:
     from zarr.core.buffer import default_buffer_prototype
 
-    buf = _sync(store.get(key, prototype=default_buffer_prototype()))
+    buf = sync(store.get(key, prototype=default_buffer_prototype()))
     if buf is None:
-        raise StoreError(f"{key} vanished from the source store while it was copied; publish again")
+        raise StoreError(f"{key} vanished from the source store while it was copied; {PUBLISH_AGAIN}")
     return buf.to_bytes()
 
 
 def _set(store, key: str, data: bytes) -> None:
     from zarr.core.buffer import cpu
 
-    _sync(store.set(key, cpu.Buffer.from_bytes(data)))
+    sync(store.set(key, cpu.Buffer.from_bytes(data)))
 
 
 def root_metadata(raw: bytes, keep: list[str]) -> bytes:
@@ -145,7 +141,7 @@ def publish_store(
     src = PoseStore(source, storage_options=src_options)
     complete = src.complete_sequences
     if not complete:
-        raise StoreError(f"{source} holds no complete sequence; finish it with 'hapose preprocess' first")
+        raise StoreError(f"{source} holds no complete sequence; {FINISH_STORE}")
     report = PublishReport(source=source, destination=destination, sequences=complete,
                            skipped=[n for n in src.sequence_names if n not in complete])
     _check_destination(destination, dst_options)
@@ -212,9 +208,9 @@ def _verify(src, copy_location: str, storage_options: dict | None, progress) -> 
         b = copy.attrs["sequences"].get(name, {}).get("content_fingerprint")
         if a != b:
             raise StoreError(
-                f"the copy of sequence {name} at {copy_location} has fingerprint {b}, the source {a}; publish again"
+                f"the copy of sequence {name} at {copy_location} has fingerprint {b}, the source {a}; {PUBLISH_AGAIN}"
             )
     if copy.fingerprint != src.fingerprint:
-        raise StoreError(f"the copy at {copy_location} does not match {src.location}; publish again")
+        raise StoreError(f"the copy at {copy_location} does not match {src.location}; {PUBLISH_AGAIN}")
     logger.info("verified %d scans of %s", sum(checked.values()), copy_location)
     return sum(checked.values())

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zarr
 
-import hapose.store.reader as reader
+import hapose.store.sequence as sequence
 from hapose.errors import DamagedScanError, IntegrityError
 from hapose.preprocess import PreprocessConfig, ScanResult
 from hapose.store import PoseStore, SequenceMeta, StoreWriter, write_shard
@@ -108,7 +108,7 @@ def no_sha256_on_read(monkeypatch):
     def refuse(points, num_points):
         raise AssertionError("a read computed a sha256")
 
-    monkeypatch.setitem(reader.SCAN_CHECKS, "checksums", (refuse, reader.SCAN_CHECKS["checksums"][1]))
+    monkeypatch.setitem(sequence.SCAN_CHECKS, "checksums", (refuse, sequence.SCAN_CHECKS["checksums"][1]))
 
 
 # --- schema 2 -------------------------------------------------------------------------------------

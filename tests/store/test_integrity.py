@@ -208,7 +208,7 @@ def test_damage_errors_cross_process_boundaries_whole():
 
 def test_a_preset_store_names_its_preset(tmp_path):
     from hapose.preprocess import load_preprocess_config
-    from hapose.store.reader import rebuild_advice
+    from hapose.store.advice import rebuild_advice
 
     cfg = load_preprocess_config("fast")
     StoreWriter(tmp_path / "s.zarr", cfg).close()
