@@ -31,8 +31,8 @@ from hapose.datasets.kitti import KittiSequence, load_scan
 from hapose.errors import ConfigError, CorruptScanError
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
+from hapose.store import SequenceMeta, StoreWriter, write_shard
 from hapose.store.schema import shard_bounds
-from hapose.store.writer import SequenceMeta, StoreWriter, write_shard
 
 logger = logging.getLogger(__name__)
 
