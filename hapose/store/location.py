@@ -25,7 +25,7 @@ _FSSPEC_OPTIONS = ("skip_instance_cache", "use_listings_cache", "listings_expiry
 _STRING_OPTIONS = re.compile(r"(^|_)(key|secret|token|password|username|profile|id)$")
 
 
-def is_url(location: str) -> bool:
+def is_url(location: str | Path) -> bool:
     """Whether ``location`` is an fsspec URL (``s3://…``, ``file://…``) rather than a path."""
     return "://" in str(location)
 
@@ -230,7 +230,7 @@ def url_filesystem(location: str, storage_options: dict[str, Any] | None = None)
     return _by_protocol(location, lambda: fsspec.core.url_to_fs(str(location), **(storage_options or {})))
 
 
-def _by_protocol(location: str, open_url):
+def _by_protocol(location: str | Path, open_url):
     """``open_url()``, with fsspec's errors for an unknown protocol, or one whose package is not
     installed, as one :class:`StoreError` line (:func:`_protocol_error`)."""
     try:
@@ -288,14 +288,15 @@ def os_error_line(path: Path | str, exc: OSError, doing: str) -> str:
         parent = next((p for p in Path(path).parents if p.exists()), None)
         if parent is not None and not parent.is_dir():
             return f"{path} cannot be a store ({parent} is a file, not a folder)"
-    reason = {
+    reasons: dict[int | None, str] = {
         errno.EACCES: "permission denied",
         errno.EPERM: "operation not permitted",
         errno.EROFS: "the file system is read-only",
         errno.ENOTDIR: "a parent of it is a file, not a folder",
         errno.ENOSPC: "no space left on the device",
         errno.ENOENT: "a parent folder does not exist and cannot be created there",
-    }.get(exc.errno, exc.strerror or type(exc).__name__)
+    }
+    reason = reasons.get(exc.errno, exc.strerror or type(exc).__name__)
     return f"{path} cannot be {doing} ({reason})"
 
 

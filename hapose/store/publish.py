@@ -149,20 +149,15 @@ def publish_store(
 
     z = zip_path(destination)
     local = None if is_url(destination) or z is not None else Path(destination)
-    staged = None
-    if z is not None:
-        staged = z.parent / f".{z.name}.{secrets.token_hex(4)}.partial"
-        target = str(staged)
-    elif local is not None:
-        staged = local.parent / f".{local.name}.{secrets.token_hex(4)}.partial"
-        target = str(staged)
-    else:
-        target = destination
+    # a zip file or a local folder is written under a temporary name beside it, then renamed
+    final = z if z is not None else local
+    staged = None if final is None else final.parent / f".{final.name}.{secrets.token_hex(4)}.partial"
+    target = destination if staged is None else str(staged)
     try:
         if z is not None:
             from zarr.storage import ZipStore
 
-            dst = ZipStore(staged, mode="w")
+            dst = ZipStore(target, mode="w")
         else:
             dst = open_zarr_store(target, storage_options=dst_options)
         try:
@@ -184,8 +179,7 @@ def publish_store(
             if z is not None:
                 dst.close()
         report.scans_verified = _verify(src, target if z is None else f"zip://{staged}", dst_options, progress)
-        if staged is not None:
-            final = z if z is not None else local
+        if staged is not None and final is not None:
             if local is not None and local.is_dir():
                 local.rmdir()  # the empty folder the user gave
             os.replace(staged, final)

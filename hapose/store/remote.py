@@ -85,7 +85,7 @@ def _http_class():
         #: bytes of whole files kept for the ranges still to be cut out of them
         whole_file_budget = 64 * 2**20
 
-        def __init__(self, *args, **kwargs):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             self._whole: OrderedDict[str, bytes] = OrderedDict()
 

@@ -80,7 +80,7 @@ def scan_checksum(points: np.ndarray, num_points: int) -> np.ndarray:
     Returns:
         ``(32,)`` uint8 digest.
     """
-    h = hashlib.sha256(np.ascontiguousarray(points, dtype="<f4"))  # hashed in place, not copied to bytes
+    h = hashlib.sha256(np.ascontiguousarray(points, dtype="<f4").data)  # hashed in place, not copied to bytes
     h.update(np.int32(num_points).astype("<i4").tobytes())
     return np.frombuffer(h.digest(), dtype=np.uint8).copy()
 
@@ -91,7 +91,7 @@ def scan_digest(points: np.ndarray, num_points: int) -> np.ndarray:
     Returns:
         ``(8,)`` uint8 digest, in xxhash's canonical (big-endian) byte order: ``digest()``.
     """
-    h = xxhash.xxh3_64(np.ascontiguousarray(points, dtype="<f4"))
+    h = xxhash.xxh3_64(np.ascontiguousarray(points, dtype="<f4").data)
     h.update(np.int32(num_points).astype("<i4").tobytes())
     return np.frombuffer(h.digest(), dtype=np.uint8).copy()
 
