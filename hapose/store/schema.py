@@ -24,11 +24,10 @@ Layout::
 
 Schema 3 is schema 2 with the optional ``ground_*`` arrays, whose digests its content fingerprint
 covers too (so a hapose that reads schema 2 would find the fingerprint changed). Schema 1 (hapose
-before the ``digests`` array) is the same without ``digests``; its content
-fingerprint covers the checksums and the metadata arrays, schema 2's the digests and the metadata
-arrays, its checksums recorded under a fingerprint of their own. hapose reads all three, checks a scan
-read against its digest where the store has one (an order of magnitude cheaper than sha256, which
-cost 7-19% of a window at the ``paper`` preset's 2.24 MB rows:
+before the ``digests`` array) is the same without ``digests``; its content fingerprint covers the
+checksums and the metadata arrays, schema 2's (and 3's) the digests and the metadata arrays, its
+checksums recorded under a fingerprint of their own. hapose reads all three, checks a scan read
+against its digest where the store has one (xxh3_64; what each check costs is measured in
 experiments/2026-12-17-fast-digests) and against its sha256 otherwise, and checks both in
 :meth:`hapose.store.PoseStore.verify`.
 """
@@ -98,14 +97,14 @@ def scan_digest(points: np.ndarray, num_points: int) -> np.ndarray:
 
 def read_hashes(schema_version: int) -> str:
     """The per-scan array a read checks a scan against, which the content fingerprint covers:
-    ``digests`` in schema 2, ``checksums`` in schema 1."""
+    ``digests`` from schema 2, ``checksums`` in schema 1."""
     return "digests" if schema_version >= 2 else "checksums"
 
 
 def content_fingerprint(scan_hashes: np.ndarray, meta: dict[str, np.ndarray], *, schema_version: int) -> str:
     """The identity of a stored sequence: the per-scan hashes a read checks (:func:`read_hashes`)
     and its metadata arrays. It is what every reader checks first, so it covers what a read needs
-    and no more: in schema 2 the digests, not the checksums (:func:`checksums_fingerprint`), which
+    and no more: from schema 2 the digests, not the checksums (:func:`checksums_fingerprint`), which
     only ``verify`` reads; the first read of a sequence then reads as many chunks as in schema 1.
 
     Args:
