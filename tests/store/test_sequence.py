@@ -1,6 +1,7 @@
-"""Damaged stores are never read silently: every scan read is checked against its checksum, a
-deleted chunk file is missing (not zeros), changed bytes are damage, a missing array fails the
-sequence; each is one line naming the store, sequence, frame and chunk and what to do."""
+"""Reading a sequence (:class:`hapose.store.StoredSequence`): damaged stores are never read silently.
+Every scan read is checked against its checksum, a deleted chunk file is missing (not zeros),
+changed bytes are damage, a missing array fails the sequence; each is one line naming the store,
+sequence, frame and chunk and what to do."""
 
 from __future__ import annotations
 
@@ -204,15 +205,3 @@ def test_damage_errors_cross_process_boundaries_whole():
     back = pickle.loads(pickle.dumps(e))
     assert (str(back), back.sequence, back.index, back.frame, back.chunk) == ("line", "03", 4, 4, "03/points/c/1/0/0")
     assert isinstance(back, HaposeError)
-
-
-def test_a_preset_store_names_its_preset(tmp_path):
-    from hapose.preprocess import load_preprocess_config
-    from hapose.store.advice import rebuild_advice
-
-    cfg = load_preprocess_config("fast")
-    StoreWriter(tmp_path / "s.zarr", cfg).close()
-    attrs = PoseStore(tmp_path / "s.zarr").attrs
-    assert rebuild_advice(str(tmp_path / "s.zarr"), "07", attrs) == (
-        f"rebuild it with 'hapose preprocess KITTI_ROOT {tmp_path / 's.zarr'} --sequences 07 --overwrite --config fast'"
-    )

@@ -1,5 +1,6 @@
-"""The writer writes only into a new or empty folder or a hapose store, ``--overwrite`` deletes
-only what a hapose store holds, and a location that cannot be a store says why."""
+"""The writer (:class:`hapose.store.StoreWriter`) writes only into a new or empty folder or a hapose
+store, ``--overwrite`` deletes only what a hapose store holds (a store of another config, or the
+sequences written again), and a location that cannot be a store says why."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
+from tiny_stores import fill, meta, tiny_config
 
-from hapose.errors import StoreError
+from hapose.errors import StoreError, StoreMismatchError
 from hapose.preprocess import PreprocessConfig, ScanResult
 from hapose.store import PoseStore, SequenceMeta, StoreWriter, write_shard
 from hapose.store.lock import LOCK_NAME
@@ -207,3 +209,31 @@ def test_a_foreign_url_prefix_is_refused_and_kept():
     )
     assert fs.cat_file("/hapose-test-foreign/notes.txt") == b"mine"
     assert not fs.exists(f"/hapose-test-foreign/{LOCK_NAME}")
+
+
+def test_other_config_refused_then_overwritten(tmp_path):
+    fill(tmp_path, tiny_config(P=16), meta(), np.random.default_rng(0))
+    with pytest.raises(StoreMismatchError) as exc:
+        StoreWriter(tmp_path, tiny_config(P=32))
+    assert str(exc.value) == (
+        f"{tmp_path} was written with another preprocessing config (padding.max_points is 16 in the store, "
+        "32 now); write to a new store or pass --overwrite to replace it"
+    )
+    w = StoreWriter(tmp_path, tiny_config(P=32), overwrite=True)
+    assert w.sequences == {} and "00" not in w.root
+
+
+def test_overwrite_with_the_same_config_replaces_only_the_sequences_written_again(tmp_path):
+    cfg = tiny_config()
+    kept = fill(tmp_path, cfg, meta(name="00"), np.random.default_rng(0))
+    fill(tmp_path, cfg, meta(name="01"), np.random.default_rng(1))
+    other = SequenceMeta(**{**meta(name="01").__dict__, "source_fingerprint": "sha256:changed"})
+    w = StoreWriter(tmp_path, cfg, overwrite=True)
+    assert w.plan_sequence(other) == [0, 1, 2]
+    entry = w.sequences["01"]
+    assert entry["source_fingerprint"] == "sha256:changed" and not entry["complete"]
+    ps = PoseStore(tmp_path)
+    assert ps.complete_sequences == ["00"]
+    for i, r in kept.items():
+        np.testing.assert_array_equal(ps.sequence("00").points[i], r.points)
+
