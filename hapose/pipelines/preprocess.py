@@ -29,8 +29,8 @@ from hapose.errors import CorruptScanError
 from hapose.pipelines.cluster import check_scheduler, dask_client
 from hapose.preprocess.config import PreprocessConfig
 from hapose.preprocess.scan import STEPS, ScanResult, preprocess_scan, too_few_points
+from hapose.store import SequenceMeta, StoreWriter, write_shard
 from hapose.store.schema import shard_bounds
-from hapose.store.writer import SequenceMeta, StoreWriter, write_shard
 
 logger = logging.getLogger(__name__)
 
