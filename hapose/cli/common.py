@@ -47,15 +47,15 @@ def renamed_option(value, old_value, *, old: str, new: str, what: str, default=N
     one-line warning on stderr), else ``default``.
 
     Raises:
-        ConfigError: both were given, with different values.
+        ConfigError: both were given.
     """
     from hapose.errors import ConfigError
 
     if old_value is None:
         return default if value is None else value
     typer.secho(f"warning: {old} is deprecated for {what}; use {new}", fg=typer.colors.YELLOW, err=True)
-    if value is not None and value != old_value:
-        raise ConfigError(f"{old} {old_value!r} and {new} {value!r}: give {new} alone")
+    if value is not None:
+        raise ConfigError(f"{old} {old_value} and {new} {value} both name {what}; give {new} only")
     return old_value
 
 

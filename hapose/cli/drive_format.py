@@ -9,12 +9,11 @@ from typing import Any
 
 import typer
 
-from hapose.errors import ConfigError
+from hapose.cli.common import renamed_option
 
 #: The formats of :mod:`hapose.datasets.formats`' registry (a test keeps the two the same; the
 #: registry is not imported here, so that ``hapose --help`` stays quick).
 DRIVE_FORMAT_HELP = "kitti, folder or rosbag (docs/drives.md); default: told from the layout."
-DEPRECATED = "warning: --format is deprecated for the drive layout; use --drive-format"
 
 
 def drive_format_option() -> Any:
@@ -29,16 +28,9 @@ def deprecated_format_option(*short: str) -> Any:
 
 def resolve_drive_format(given: str | None, deprecated: str | None) -> str | None:
     """The drive layout asked for: ``--drive-format``, else the deprecated ``--format`` (one warning
-    line on stderr when it is used).
+    line on stderr when it is used; :func:`~hapose.cli.common.renamed_option`).
 
     Raises:
         ConfigError: both were given.
     """
-    if deprecated is None:
-        return given
-    typer.echo(DEPRECATED, err=True)
-    if given is not None:
-        raise ConfigError(
-            f"--format {deprecated} and --drive-format {given} both name the drive layout; give --drive-format only"
-        )
-    return deprecated
+    return renamed_option(given, deprecated, old="--format", new="--drive-format", what="the drive layout")

@@ -217,5 +217,5 @@ def test_predict_bad_format(tmp_path):
                                           "error: --pose-format 'csv': expected kitti or tum\n")
     r = invoke("predict", tmp_path / "nostore", tmp_path / "pred", "--format", "tum", "--pose-format", "kitti")
     assert (r.exit_code, r.stderr.splitlines()[-1]) == (
-        2, "error: --format 'tum' and --pose-format 'kitti': give --pose-format alone")
+        2, "error: --format tum and --pose-format kitti both name the pose format; give --pose-format only")
     assert not (tmp_path / "pred").exists()
