@@ -6,7 +6,7 @@ DEMO ?= demo
 DEMO_STEPS ?= 200
 HAPOSE := $(VENV)/bin/hapose
 
-.PHONY: setup demo demo-train test lint bench clean-demo
+.PHONY: setup demo demo-train test lint typecheck bench clean-demo
 
 $(STAMP): pyproject.toml scripts/setup.sh
 	VENV=$(VENV) bash scripts/setup.sh
@@ -47,11 +47,14 @@ demo-train: $(STAMP)
 	$(HAPOSE) evaluate $(DEMO)-train/kitti $(DEMO)-train/pred --protocol all --json $(DEMO)-train/eval.json \
 	  --plots $(DEMO)-train/plots
 
-# The linter first (configured in pyproject.toml), then the suite.
+# The linter and the type checker first (both configured in pyproject.toml), then the suite.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-test: lint
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+test: lint typecheck
 	$(PY) -m pytest -q --durations=15
 
 bench: $(STAMP)

@@ -166,7 +166,7 @@ def bundled_checkpoint() -> Traversable:
     """The bundled model's file, as an :mod:`importlib.resources` resource of ``hapose.model``."""
     from importlib.resources import files
 
-    return files("hapose.model").joinpath("pretrained", BUNDLED_NAME)
+    return files("hapose.model") / "pretrained" / BUNDLED_NAME
 
 
 def read_bundled_checkpoint(device: str = "cpu") -> Checkpoint:

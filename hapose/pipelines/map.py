@@ -258,6 +258,8 @@ def run_map(
     finally:
         bar.close()
     means, reflectance = grid.means()
+    if reflectance is None:  # a grid made with_values keeps them
+        raise TypeError("the map's voxel grid kept no reflectance")
     if not len(means):
         raise InvalidDatasetError(
             f"{seq.scans} holds no finite point within --max-range {max_range:g} m of its sensor in the scans "
@@ -290,8 +292,9 @@ def _write_outputs(out: Path, traj_out: Path, points: np.ndarray, reflectance: n
     import open3d as o3d
 
     cloud = o3d.t.geometry.PointCloud()
-    cloud.point.positions = o3d.core.Tensor(points.astype(np.float32))
-    cloud.point.intensity = o3d.core.Tensor(reflectance.astype(np.float32)[:, None])
+    cpu = o3d.core.Device("CPU:0")
+    cloud.point.positions = o3d.core.Tensor(points.astype(np.float32), o3d.core.float32, cpu)
+    cloud.point.intensity = o3d.core.Tensor(reflectance.astype(np.float32)[:, None], o3d.core.float32, cpu)
     # an Open3D line set needs a line; one scan's trajectory is a zero-length one
     lines = np.stack([np.arange(len(positions) - 1), np.arange(1, len(positions))], axis=1)
     if not len(lines):
@@ -300,8 +303,9 @@ def _write_outputs(out: Path, traj_out: Path, points: np.ndarray, reflectance: n
                                     o3d.utility.Vector2iVector(lines.astype(np.int32)))
     tmps = [_temporary(out), _temporary(traj_out)]
     try:
-        for tmp, ok in ((tmps[0], lambda p: o3d.t.io.write_point_cloud(str(p), cloud)),
-                        (tmps[1], lambda p: o3d.io.write_line_set(str(p), line_set))):
+        # open3d takes a path as str; its stubs name os.PathLike only
+        for tmp, ok in ((tmps[0], lambda p: o3d.t.io.write_point_cloud(str(p), cloud)),  # type: ignore[arg-type]
+                        (tmps[1], lambda p: o3d.io.write_line_set(str(p), line_set))):  # type: ignore[arg-type]
             if not ok(tmp):
                 raise OutputError(f"{tmp} could not be written (Open3D refused it); check the folder's space "
                                   "and permissions, or choose another --out")

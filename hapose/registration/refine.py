@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -139,7 +139,8 @@ class _Clouds:
     """Open3D clouds of the scans, built on first use and dropped once no pair needs them."""
 
     def __init__(self, load: Callable[[int], np.ndarray]):
-        self.load, self._cache = load, {}
+        self.load = load
+        self._cache: dict[int, Any] = {}
 
     def __call__(self, i: int):
         if i not in self._cache:
@@ -189,9 +190,10 @@ def refine_trajectory(
     else:
         raise ValueError(f"init {init!r}: expected poses or constant-velocity")
     threads = config.threads or os.cpu_count() or 1
-    kw = dict(max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
-              min_correspondences=config.min_correspondences, tolerance=config.tolerance,
-              max_correction=(config.max_correction_m, config.max_correction_rad))
+    kw: dict[str, Any] = dict(
+        max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
+        min_correspondences=config.min_correspondences, tolerance=config.tolerance,
+        max_correction=(config.max_correction_m, config.max_correction_rad))
     clouds = _Clouds(load_rows)
     steps: list[PairResult] = []
     far: list[PairResult] = []

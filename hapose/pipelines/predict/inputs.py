@@ -11,13 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from hapose.errors import DamagedScanError, HaposeError
 
 if TYPE_CHECKING:
+    from torch.utils.data import Dataset
+
     from hapose.model import SampledScans, ScanSampler
     from hapose.store import StoredSequence
 
@@ -61,7 +63,7 @@ def split_samples(sampler: ScanSampler, stacked: np.ndarray) -> list[SampledScan
     return [sampler.split(np.ascontiguousarray(stacked[:, s])) for s in range(stacked.shape[1])]
 
 
-def sample_rows(sampler: ScanSampler, rows: Sequence[np.ndarray], indices: Sequence[int], *, seed: int = 0,
+def sample_rows(sampler: ScanSampler, rows: Sequence[np.ndarray], indices: Sequence[int] | np.ndarray, *, seed: int = 0,
                 samples: int = 1) -> list[SampledScans]:
     """In-memory scans' valid rows (scan ``indices[k]``'s are ``rows[k]``) -> the model's input,
     as :func:`read_sequence` samples stored ones."""
@@ -167,8 +169,8 @@ def read_sequence(
     from hapose.pipelines.loading import loader_batches
 
     columns = None if registration_channels is None else registration_columns(seq, registration_channels)
-    loader = DataLoader(_ScanReader(seq, indices, sampler, seed, samples, columns), batch_size=64,
-                        num_workers=num_workers, collate_fn=list)
+    reader = cast("Dataset[Any]", _ScanReader(seq, indices, sampler, seed, samples, columns))
+    loader: DataLoader[Any] = DataLoader(reader, batch_size=64, num_workers=num_workers, collate_fn=list)
     read: list[int] = []
     rows: list[np.ndarray] = []
     registration: list[np.ndarray] = []

@@ -62,7 +62,7 @@ class InferenceEngine:
                              registration_channels=registration_channels, num_workers=num_workers,
                              progress=progress, on_damaged=on_damaged)
 
-    def sample(self, rows: Sequence[np.ndarray], indices: Sequence[int]) -> list[SampledScans]:
+    def sample(self, rows: Sequence[np.ndarray], indices: Sequence[int] | np.ndarray) -> list[SampledScans]:
         """In-memory scans' valid rows -> the network's point samples, as :meth:`read` samples
         stored scans with the same indices."""
         return sample_rows(self.sampler, rows, indices, seed=self.config.seed, samples=self.config.samples)

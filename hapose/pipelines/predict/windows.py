@@ -39,7 +39,7 @@ def predict_windows(
     from hapose.model.sampling import MIRROR
     from hapose.trajectories import window_starts
 
-    samples = list(scans) if isinstance(scans, list | tuple) else [scans]
+    samples = [scans] if isinstance(scans, SampledScans) else list(scans)
     if len(samples) < samples_for(passes):
         raise ValueError(f"{passes} passes read {samples_for(passes)} point samples of each scan; {len(samples)} given")
     F = len(samples[0].points)

@@ -24,7 +24,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 from pydantic import ValidationError
 
@@ -35,6 +35,8 @@ from hapose.pipelines.train.config import RunConfig
 from hapose.pipelines.train.validation import ValidationResult
 
 if TYPE_CHECKING:
+    from torch.utils.data import Dataset
+
     from hapose.model import Checkpoint
 
 logger = logging.getLogger(__name__)
@@ -240,8 +242,8 @@ def run_train(
         # the same initial weights on every rank, then a generator of its own (dropout)
         torch.manual_seed(tcfg.seed + ranks.rank)
     opt, sched = build_optimizer(model, tcfg)
-    loader = DataLoader(
-        ds,
+    loader: DataLoader[Any] = DataLoader(
+        cast("Dataset[Any]", ds),
         batch_size=share,
         sampler=distributed.StepSampler(start_step, tcfg.steps, tcfg.batch_size, ranks.rank, ranks.world_size),
         num_workers=tcfg.num_workers,
@@ -251,20 +253,22 @@ def run_train(
     )
     # The other ranks only step (and share their RNG states with rank 0's checkpoints).
     with MetricsLog(run_dir / "metrics.jsonl") if main else contextlib.nullcontext() as log:
+        # the log is None on the other ranks, which make none of the hooks that write it
+        main_log = cast(MetricsLog, log)
         # Small CPU batches make the weights jitter from step to step (the predicted scale of a
         # window moved by a factor of 2 between checkpoints): validation and prediction use an average.
         ema = EMAHook(model, tcfg.ema_decay) if tcfg.ema_decay and main else None
         hooks, validation = [], None
         if main:
-            metrics = MetricsHook(log, tcfg.log_every, tcfg.steps)
+            metrics = MetricsHook(main_log, tcfg.log_every, tcfg.steps)
             hooks = [*([ema] if ema else []), metrics, ProgressHook(tcfg.steps, metrics, progress)]
         if tensorboard and main:
-            hooks.append(TensorBoardHook(log, run_dir / "tensorboard"))
+            hooks.append(TensorBoardHook(main_log, run_dir / "tensorboard"))
         if val_specs and main:
             val_ds = WindowDataset(str(store_location), list(tcfg.val_sequences), mcfg, seed=tcfg.seed + 1,
                                    specs=val_specs, storage_options=storage_options)
             guesses = blind_guesses(mean_motion([store.sequence(s).poses_velo for s in train_seqs]), mcfg.window)
-            validation = ValidationHook(val_ds, guesses, ema.module if ema else model, log, every=tcfg.val_every,
+            validation = ValidationHook(val_ds, guesses, ema.module if ema else model, main_log, every=tcfg.val_every,
                                         last_step=tcfg.steps, batch_size=tcfg.batch_size, device=device)
             hooks.append(validation)
         # The training store's preprocessing and channels: predict refuses a store of another.
