@@ -27,6 +27,8 @@ BAD = SHARED / "kitti_bad"
 # wall-clock figures and versions, which differ from run to run
 VOLATILE = re.compile(r"seconds|per_second|per_window|_at$|^created|hapose_version|^python|^torch|^host")
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
+# a progress bar's line (its rate and time differ from run to run)
+PROGRESS = re.compile(r"\d+%\|")
 
 CASES: list[tuple[str, list[str]]] = [
     ("simulate", ["simulate", "sim", "--sequences", "00,01", "--frames", "36", "--seed", "5"]),
@@ -128,7 +130,8 @@ def record(out: Path) -> None:
         before = set(_files(out))
         proc = subprocess.run([sys.executable, "-m", "hapose", *args], cwd=out, env=env, capture_output=True,
                               text=True, stdin=subprocess.DEVNULL)
-        lines = [ANSI.sub("", x).rstrip() for x in proc.stderr.splitlines() if x.strip()]
+        lines = [ANSI.sub("", x).rstrip() for x in proc.stderr.replace("\r", "\n").splitlines()
+                 if x.strip() and not PROGRESS.search(x)]
         written = {k: _digest(p) for k, p in _files(out).items() if k not in before}
         manifest[case] = {"exit": proc.returncode, "last_line": lines[-1] if lines else "",
                           "stdout": proc.stdout if case in ("inspect",) else "", "files": written}
@@ -137,6 +140,11 @@ def record(out: Path) -> None:
     manifest["api"] = {"exit": proc.returncode, "last_line": "", "files": {"api.json": _digest(out / "api.json")}
                        if proc.returncode == 0 else {}, "stderr": proc.stderr[-2000:] if proc.returncode else ""}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True))
+
+
+def _line(text):
+    """A recorded line, with a progress bar's taken as no line (records made before PROGRESS)."""
+    return "" if isinstance(text, str) and PROGRESS.search(text) else text
 
 
 def compare(old: Path, new: Path) -> int:
@@ -150,7 +158,7 @@ def compare(old: Path, new: Path) -> int:
             differ += 1
             continue
         for key in ("exit", "last_line", "stdout"):
-            if x.get(key) != y.get(key):
+            if _line(x.get(key)) != _line(y.get(key)):
                 print(f"{case}: {key} differs:\n  old: {x.get(key)!r}\n  new: {y.get(key)!r}"[:2000])
                 differ += 1
         for f in sorted(set(x["files"]) | set(y["files"])):
