@@ -353,8 +353,9 @@ class StoredSequence:
     def read_block(self, start: int, size: int, *, ground: bool = False) -> np.ndarray | None:
         """Padded rows ``start : start + size`` (a shard's scans; ``ground``: their kept ground),
         unchecked, or ``None`` where a chunk does not decode (:meth:`read_row` then names it)."""
+        rows = self._ground_points if ground else self._points
         try:
-            return np.asarray((self._ground_points if ground else self._points)[start : start + size])
+            return np.asarray(rows[start : start + size])
         except Exception:  # zarr's codecs raise several types for damaged bytes
             return None
 
