@@ -139,7 +139,7 @@ def test_a_store_without_ground(tmp_path, caplog):
         assert not seq.has_ground and seq.ground(1).shape == (0, 7)
         np.testing.assert_array_equal(seq.scan(1), rows[1][0][:10])
         assert PoseStore(store).verify() == {"00": F}
-    from hapose.pipelines.predict import warn_no_ground
+    from hapose.pipelines.predict.run import warn_no_ground
 
     with caplog.at_level(logging.WARNING, logger="hapose.pipelines.predict"):
         warn_no_ground(PoseStore(tmp_path / f"s{G}-2.zarr").sequence("00"))
