@@ -1,7 +1,7 @@
 """``--drive-format``, the drive layout option of ``preprocess``, ``map`` and ``render``
 (``baseline`` declares its own), and ``--format``, its deprecated name there: still read, with one
-warning line on stderr. (``--format`` of ``predict``, ``baseline`` and ``evaluate`` is the pose
-file format, another option.)"""
+warning line on stderr. (In ``predict``, ``baseline`` and ``evaluate``, ``--format`` is the old
+name of ``--pose-format``, another option.)"""
 
 from __future__ import annotations
 

@@ -155,10 +155,7 @@ def _meta(seq, config: PreprocessConfig) -> SequenceMeta:
 def sequence_config(seq, config: PreprocessConfig) -> PreprocessConfig:
     """The steps a sequence's scans go through: ``config``, without KITTI's vertical-angle fix
     for a drive that is not KITTI's own data (:attr:`hapose.datasets.DriveSequence.kitti_correction`)."""
-    if seq.kitti_correction or not config.correction.kitti_vertical_angle:
-        return config
-    correction = config.correction.model_copy(update={"kitti_vertical_angle": False})
-    return config.model_copy(update={"correction": correction})
+    return config.for_drive(seq.kitti_correction)
 
 
 def run_preprocess(

@@ -298,6 +298,48 @@ def test_predict_config_from_a_file_options_and_set(tmp_path):
     with pytest.raises(ConfigError) as exc:
         predict_config(config_file=tmp_path / "bad.yaml")
     assert str(exc.value) == f"{tmp_path / 'bad.yaml'}: windows: Extra inputs are not permitted"
+    (tmp_path / "typo.yaml").write_text("predict:\n  stride: 2\nrefin:\n  max_distance: 0.8\ntrain:\n  steps: 3\n")
+    with pytest.raises(ConfigError) as exc:
+        predict_config(config_file=tmp_path / "typo.yaml")
+    assert str(exc.value) == (f"{tmp_path / 'typo.yaml'}: unknown section refin; expected predict (beside "
+                              "preprocess, model, train, which other commands read)")
+    (tmp_path / "list.yaml").write_text("predict: [1, 2]\n")
+    with pytest.raises(ConfigError) as exc:
+        predict_config(config_file=tmp_path / "list.yaml")
+    assert str(exc.value) == f"{tmp_path / 'list.yaml'}: predict must hold a mapping of config keys, found list"
+    # --refine is checked before the other options, as the command line did
+    with pytest.raises(ConfigError, match="^--refine 'x': expected none or icp$"):
+        predict_config({"stitch": "tree"}, refine="x")
     # the section's fixed choices are Literals: pydantic refuses another before any work
     with pytest.raises(ValidationError):
         PredictConfig(stitch="tree")
+
+
+def test_workers_read_a_zip_store_each_through_its_own_file(tmp_path):
+    """Two DataLoader workers reading a zip store of more than one batch (64 scans): each opens the
+    store in its own process, so no read is taken for damage (a zip file's offset shared by forked
+    readers gave BadZipFile and zstd errors)."""
+    import zipfile
+
+    from drives import write_tiny_store
+
+    from hapose.model import ModelConfig, ScanSampler
+    from hapose.pipelines.predict import read_sequence
+    from hapose.store import PoseStore
+
+    folder = write_tiny_store(tmp_path / "s.zarr", sequences=("00",), num_scans=150, rows=48)
+    archive = tmp_path / "s.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        for path in sorted(folder.rglob("*")):
+            if path.is_file() and not path.name.startswith("."):
+                zf.write(path, path.relative_to(folder).as_posix())
+    sampler = ScanSampler(ModelConfig.model_validate({"sampling": {"num_points": 32}}))
+    idx = np.arange(150)
+    channels = PoseStore(folder).channels
+    local = read_sequence(PoseStore(folder).sequence("00"), idx, sampler, registration_channels=channels,
+                          num_workers=0)
+    zipped = read_sequence(PoseStore(archive).sequence("00"), idx, sampler, registration_channels=channels,
+                           num_workers=2)
+    np.testing.assert_array_equal(zipped.indices, idx)
+    np.testing.assert_array_equal(zipped.samples[0].points, local.samples[0].points)
+    assert all(np.array_equal(a, b) for a, b in zip(zipped.registration_rows, local.registration_rows))

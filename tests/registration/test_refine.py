@@ -19,13 +19,13 @@ def window():
     return poses, scans
 
 
-@pytest.mark.parametrize("seed", ["poses", "constant-velocity"])
-def test_refinement_recovers_a_window_from_a_perturbed_start(window, seed):
+@pytest.mark.parametrize("init", ["poses", "constant-velocity"])
+def test_refinement_recovers_a_window_from_a_perturbed_start(window, init):
     poses, scans = window
     truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
     start = perturbed(truth, np.random.default_rng(1), 0.25, 0.01)
     assert pose_errors(start, truth)[0] > 0.5
-    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(threads=2), init=seed)
+    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(threads=2), init=init)
     t_err, r_err = pose_errors(res.poses_velo, truth)
     assert t_err < 0.05, t_err
     assert r_err < 0.002, r_err

@@ -28,6 +28,8 @@ Stitch = Literal["chain", "graph"]
 STITCHES: tuple[str, ...] = get_args(Stitch)
 #: What ``--refine`` takes: the network alone, or ICP and a pose graph over the drive.
 REFINEMENTS = ("none", "icp")
+#: Sections a YAML file may hold beside ``predict:`` (``hapose preprocess`` and ``train`` read them).
+OTHER_SECTIONS = ("preprocess", "model", "train")
 
 
 class PredictConfig(StrictModel):
@@ -120,17 +122,16 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
             ``--set`` key or a value it cannot take (one line naming the file or the item), an
             unknown stitching or refinement.
     """
+    if refine is not None and refine not in REFINEMENTS:
+        raise ConfigError(f"--refine {refine!r}: expected {' or '.join(REFINEMENTS)}")
     data: dict[str, Any] = {}
     source = "predict options"
     if config_file is not None:
         source = str(config_file)
-        data = load_yaml_mapping(Path(config_file))
-        data = dict(data["predict"]) if isinstance(data.get("predict"), dict) else data
+        data = _predict_section(Path(config_file))
     for key, value in (options or {}).items():
         data[key] = check_stitch(value) if key == "stitch" else value
     if refine is not None:
-        if refine not in REFINEMENTS:
-            raise ConfigError(f"--refine {refine!r}: expected {' or '.join(REFINEMENTS)}")
         data["refine"] = None if refine == "none" else (data.get("refine") or {})
     parsed = parse_set_options(list(set_options), PredictConfig)
     try:
@@ -143,3 +144,19 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
         return PredictConfig.model_validate(apply_set_options(data, parsed))
     except ValidationError as exc:
         raise set_option_error(list(set_options), exc) from None
+
+
+def _predict_section(path: Path) -> dict[str, Any]:
+    """A file's ``predict:`` section (beside which only the other commands' sections may stand),
+    or the whole file as the section when it has none."""
+    data = load_yaml_mapping(path)
+    if "predict" not in data:
+        return data
+    others = sorted(set(data) - {"predict", *OTHER_SECTIONS})
+    if others:
+        raise ConfigError(f"{path}: unknown section {others[0]}; expected predict (beside "
+                          f"{', '.join(OTHER_SECTIONS)}, which other commands read)")
+    if not isinstance(data["predict"], dict):
+        raise ConfigError(f"{path}: predict must hold a mapping of config keys, found "
+                          f"{type(data['predict']).__name__}")
+    return dict(data["predict"])

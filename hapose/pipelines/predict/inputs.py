@@ -3,19 +3,20 @@ per-scan seeds, and the rows the refinement registers.
 
 Each scan is sampled by the model's :class:`~hapose.model.sampling.ScanSampler` with a seed of
 (seed, scan index), so a scan looks the same in every window that holds it. Scans are read by
-DataLoader workers from the opened :class:`~hapose.store.StoredSequence` (handed to them as it
-is), every read checked against its stored digest.
+DataLoader workers, each of which opens the store once in its own process (a zip store's open
+file cannot be shared by forked readers), every read checked against its stored digest.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from hapose.errors import DamagedScanError, HaposeError
+from hapose.errors import DamagedScanError, HaposeError, StoreError
 
 if TYPE_CHECKING:
     from torch.utils.data import Dataset
@@ -77,8 +78,6 @@ def registration_columns(seq: StoredSequence, channels: Sequence[str]) -> list[i
     Raises:
         StoreError: the store keeps no normals.
     """
-    from hapose.errors import StoreError
-
     channels = list(channels)
     missing = [c for c in REGISTRATION_CHANNELS if c not in channels]
     if missing:
@@ -101,30 +100,47 @@ class _ScanReader:
     its point samples ``(samples, max(M, R), C)`` (:func:`sample_scan`) and, with ``columns``,
     its registration rows.
 
-    A scan that cannot be read comes back as its :class:`~hapose.errors.HaposeError`, as data:
-    torch re-raises a worker's exception with the worker's traceback folded into its message."""
+    In the process that made it, it reads through ``seq``; a worker process opens the store again
+    (once) from ``seq.location`` and ``storage_options``. A scan that cannot be read comes back as
+    its :class:`~hapose.errors.HaposeError`, as data: torch re-raises a worker's exception with the
+    worker's traceback folded into its message."""
 
     def __init__(self, seq: StoredSequence, indices: np.ndarray, sampler: ScanSampler, seed: int, samples: int,
-                 columns: list[int] | None):
-        self.seq, self.indices, self.sampler, self.seed = seq, indices, sampler, seed
+                 columns: list[int] | None, storage_options: dict[str, Any] | None = None):
+        self.indices, self.sampler, self.seed = indices, sampler, seed
         self.samples, self.columns = samples, columns
+        self.location, self.name, self.storage_options = seq.location, seq.name, storage_options
+        self._seq: StoredSequence | None = seq
+        self._pid = os.getpid()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_seq": None}
 
     def __len__(self) -> int:
         return len(self.indices)
 
+    def _sequence(self) -> StoredSequence:
+        if self._seq is None or self._pid != os.getpid():
+            from hapose.store import PoseStore
+
+            self._seq = PoseStore(self.location, storage_options=self.storage_options).sequence(self.name)
+            self._pid = os.getpid()
+        return self._seq
+
     def __getitem__(self, k: int) -> tuple[int, np.ndarray, np.ndarray | None] | HaposeError | _Unskippable:
         i = int(self.indices[k])
         try:
-            rows = self.seq.scan(i)
+            seq = self._sequence()
+            rows = seq.scan(i)
         except HaposeError as exc:
             return exc
         sampled = sample_scan(self.sampler, rows, self.seed, i, self.samples)
         if self.columns is None:
             return i, sampled, None
-        if not self.seq.has_ground:
+        if not seq.has_ground:
             return i, sampled, rows[:, self.columns]
         try:
-            ground = self.seq.ground(i)
+            ground = seq.ground(i)
         except HaposeError as exc:
             return _Unskippable(exc)
         return i, sampled, np.vstack([rows[:, self.columns], ground[:, self.columns]])
@@ -141,11 +157,12 @@ def read_sequence(
     num_workers: int = 2,
     progress: bool = False,
     on_damaged: Callable[[DamagedScanError], None] | None = None,
+    storage_options: dict[str, Any] | None = None,
 ) -> SequenceInput:
     """The model's input for scans ``indices`` of a stored sequence, in order, each scan read once.
 
     Args:
-        seq: the opened sequence (DataLoader workers read through copies of it).
+        seq: the opened sequence (each DataLoader worker opens its store again, once).
         indices: ``(F,)`` store indices of the scans, in order.
         sampler: the model's sampler; each scan sampled with seed (seed, scan index), so each
             sample's ``points`` is ``(K, M, C)`` (and ``reference`` ``(K, R, C)`` for a model that
@@ -157,6 +174,7 @@ def read_sequence(
         num_workers: DataLoader worker processes (0: read in this process).
         on_damaged: None, a damaged scan raises its :class:`~hapose.errors.DamagedScanError`;
             else ``on_damaged(error)`` is called and the scan left out (``SequenceInput.damaged``).
+        storage_options: a store URL's filesystem options, with which the workers open it.
 
     Raises:
         DamagedScanError: a damaged scan without ``on_damaged``, or damaged kept ground.
@@ -169,7 +187,7 @@ def read_sequence(
     from hapose.pipelines.loading import loader_batches
 
     columns = None if registration_channels is None else registration_columns(seq, registration_channels)
-    reader = cast("Dataset[Any]", _ScanReader(seq, indices, sampler, seed, samples, columns))
+    reader = cast("Dataset[Any]", _ScanReader(seq, indices, sampler, seed, samples, columns, storage_options))
     loader: DataLoader[Any] = DataLoader(reader, batch_size=64, num_workers=num_workers, collate_fn=list)
     read: list[int] = []
     rows: list[np.ndarray] = []

@@ -1,6 +1,6 @@
 """``hapose predict``'s run: a store and a checkpoint in, one trajectory file a sequence out.
 
-:func:`run_predict` reads as its steps: open the checkpoint and the store, choose the sequences,
+:func:`run_predict` reads as its steps: open the store and the checkpoint, choose the sequences,
 check that the store was preprocessed as the checkpoint's training store was, load the engine,
 predict each sequence (read its scans once, windows, stitch, refine) and write it, then record
 the run (``run.json``).
@@ -157,7 +157,8 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
         logger.warning("%s; left out and interpolated (--skip-bad-scans)", exc)
 
     inputs = engine.read(seq, indices, registration_channels=store.channels if refine else None,
-                         num_workers=num_workers, progress=progress, on_damaged=skip if skip_bad_scans else None)
+                         num_workers=num_workers, progress=progress, on_damaged=skip if skip_bad_scans else None,
+                         storage_options=store.storage_options)
     if inputs.damaged:
         valid[inputs.damaged] = False
         if int(valid.sum()) < 2:

@@ -54,13 +54,15 @@ class InferenceEngine:
 
     def read(self, seq: StoredSequence, indices: np.ndarray, *, registration_channels: Sequence[str] | None = None,
              num_workers: int = 2, progress: bool = False,
-             on_damaged: Callable[[DamagedScanError], None] | None = None) -> SequenceInput:
+             on_damaged: Callable[[DamagedScanError], None] | None = None,
+             storage_options: dict[str, Any] | None = None) -> SequenceInput:
         """Scans ``indices`` of a stored sequence, read once: the network's point samples (as many
         as the passes read) and, with ``registration_channels`` (the store's channels), the rows
-        the refinement registers (:func:`~hapose.pipelines.predict.inputs.read_sequence`)."""
+        the refinement registers (:func:`~hapose.pipelines.predict.inputs.read_sequence`;
+        ``storage_options``: a store URL's, with which its workers open it)."""
         return read_sequence(seq, indices, self.sampler, samples=self.config.samples, seed=self.config.seed,
                              registration_channels=registration_channels, num_workers=num_workers,
-                             progress=progress, on_damaged=on_damaged)
+                             progress=progress, on_damaged=on_damaged, storage_options=storage_options)
 
     def sample(self, rows: Sequence[np.ndarray], indices: Sequence[int] | np.ndarray) -> list[SampledScans]:
         """In-memory scans' valid rows -> the network's point samples, as :meth:`read` samples
