@@ -12,6 +12,10 @@ or None) and the trainer's state (``optimizer``, ``scheduler``, ``scaler``, ``rn
 and the whole dict (``state``) for the trainer that resumes from it. Version 1 (before the model
 config had sections) held a flat ``model`` config; reading translates it
 (:func:`hapose.model.config.from_flat_config`), and its weights load as they are.
+
+A checkpoint is data, not code: it is read with torch's restricted unpickler
+(``weights_only=True``: tensors, containers and plain values, nothing that runs), and checked
+whole before any work (its keys, its model config, its weights' names, shapes and values).
 """
 
 from __future__ import annotations
@@ -142,24 +146,84 @@ def read_checkpoint(path: str | Path, device: str = "cpu", *, source: str | None
     if not path.is_file():
         raise CheckpointError(f"{path} is a directory; expected a checkpoint file written by 'hapose train'")
     try:
-        ckpt = torch.load(path, map_location=device, weights_only=False)
+        # the restricted unpickler: a pickle that would call anything is refused, not run
+        ckpt = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"{path} is not a readable torch checkpoint ({exc.__class__.__name__})") from None
+        raise CheckpointError(f"{path} is not a readable torch checkpoint ({_unreadable(path, exc)})") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a hapose checkpoint")
-    version = int(ckpt.get("format_version", 1))
+    version = ckpt.get("format_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise CheckpointError(f"{path} has format_version {version!r}; expected a whole number")
     if version > FORMAT_VERSION:
         raise CheckpointError(
             f"{path} has checkpoint format {version}; this hapose reads up to {FORMAT_VERSION}: upgrade hapose"
         )
+    config = ckpt.get("config")
+    if not isinstance(config, dict) or not isinstance(config.get("model"), dict):
+        raise CheckpointError(f"{path} holds no model config (config.model); it is not a checkpoint 'hapose train' "
+                              "wrote, or it is damaged")
     if version == 1:
-        ckpt["config"] = {**ckpt["config"], "model": from_flat_config(ckpt["config"]["model"])}
+        ckpt["config"] = {**config, "model": from_flat_config(config["model"])}
         ckpt["format_version"] = FORMAT_VERSION
     try:
-        ModelConfig.model_validate(ckpt["config"]["model"])
+        model_config = ModelConfig.model_validate(ckpt["config"]["model"])
     except ValidationError as exc:
         raise CheckpointError(str(validation_error(f"{path}: model config", exc))) from None
+    _check_contents(path, ckpt, model_config)
     return Checkpoint(ckpt, given if source is None else source, given if label is None else label, file_sha256(path))
+
+
+def _unreadable(path: Path, exc: Exception) -> str:
+    """Why ``torch.load`` could not read ``path``, in words."""
+    import pickle
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        return "not a file torch.save wrote"
+    if isinstance(exc, pickle.UnpicklingError) and "weights_only" in str(exc).replace(" ", "_").lower():
+        return ("it holds objects other than tensors and plain values, which hapose does not load: a checkpoint "
+                "is data, not code")
+    return exc.__class__.__name__
+
+
+def _check_contents(path: Path, ckpt: dict[str, Any], model_config: ModelConfig) -> None:
+    """What prediction and training read besides the config: ``step``, ``store_fingerprint``, and
+    weights of the network the config builds, finite.
+
+    Raises:
+        CheckpointError: one of them missing or wrong, naming it.
+    """
+    import torch
+
+    from hapose.model.network import HAPoseNet
+
+    step = ckpt.get("step")
+    if not isinstance(step, int) or isinstance(step, bool) or step < 0:
+        raise CheckpointError(f"{path} has step {step!r}; expected the training step it was written at, a whole "
+                              "number >= 0")
+    if not isinstance(ckpt.get("store_fingerprint"), str):
+        raise CheckpointError(f"{path} records no store_fingerprint (the training store's); it is damaged")
+    weights = Checkpoint(ckpt, str(path), str(path), "").inference_weights if isinstance(ckpt.get("model"), dict) \
+        else None
+    if not weights or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+        raise CheckpointError(f"{path} holds no weights (model: a state dict of tensors); it is damaged")
+    with torch.device("meta"):  # shapes only, no memory
+        expected = HAPoseNet(model_config).state_dict()
+    missing = sorted(set(expected) - set(weights))
+    unexpected = sorted(set(weights) - set(expected))
+    if missing or unexpected:
+        what = f"lacks {missing[0]}" if missing else f"has {unexpected[0]}, which its network does not"
+        raise CheckpointError(f"{path}: its weights do not fit its model config ({what}; "
+                              f"{len(missing)} missing, {len(unexpected)} unexpected)")
+    for name, tensor in expected.items():
+        got = weights[name]
+        if tuple(got.shape) != tuple(tensor.shape):
+            raise CheckpointError(f"{path}: weight {name} has shape {tuple(got.shape)}; its model config makes it "
+                                  f"{tuple(tensor.shape)}")
+        if got.is_floating_point() and not bool(torch.isfinite(got).all()):
+            raise CheckpointError(f"{path}: weight {name} holds NaN or infinite values; the checkpoint is damaged "
+                                  "(a run that diverged?)")
 
 
 def bundled_checkpoint() -> Traversable:

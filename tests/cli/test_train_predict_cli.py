@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -219,3 +220,29 @@ def test_predict_bad_format(tmp_path):
     assert (r.exit_code, r.stderr.splitlines()[-1]) == (
         2, "error: --format tum and --pose-format kitti both name the pose format; give --pose-format only")
     assert not (tmp_path / "pred").exists()
+
+
+@pytest.mark.kitti
+def test_predict_never_runs_a_checkpoints_code_and_refuses_a_damaged_one(sample_store, checkpoint, tmp_path):
+    import torch
+
+    target = tmp_path / "created-by-the-checkpoint"
+
+    class Payload:
+        def __reduce__(self):
+            return (Path.touch, (target,))
+
+    ckpt = torch.load(checkpoint, weights_only=False)
+    torch.save({**ckpt, "step": Payload()}, tmp_path / "evil.pt")
+    out = tmp_path / "pred"
+    r = invoke("predict", sample_store, out, "--checkpoint", tmp_path / "evil.pt", "--sequences", "07", "--quiet")
+    assert (r.exit_code, r.stderr) == (2, (
+        f"error: {tmp_path / 'evil.pt'} is not a readable torch checkpoint (it holds objects other than tensors and "
+        "plain values, which hapose does not load: a checkpoint is data, not code)\n"))
+    assert not target.exists() and not out.exists()
+    del ckpt["store_fingerprint"]
+    torch.save(ckpt, tmp_path / "cut.pt")
+    r = invoke("predict", sample_store, out, "--checkpoint", tmp_path / "cut.pt", "--sequences", "07", "--quiet")
+    assert (r.exit_code, r.stderr) == (
+        2, f"error: {tmp_path / 'cut.pt'} records no store_fingerprint (the training store's); it is damaged\n")
+    assert not out.exists()

@@ -170,7 +170,8 @@ def test_a_written_checkpoint_reads_back(tmp_path):
     net = HAPoseNet(cfg)
     path = write_checkpoint(
         tmp_path / "a.pt",
-        {"config": {"model": cfg.model_dump(mode="json")}, "step": 7, "model": net.state_dict(), "ema": None},
+        {"config": {"model": cfg.model_dump(mode="json")}, "step": 7, "model": net.state_dict(), "ema": None,
+         "store_fingerprint": "sha256:s"},
     )
     assert not (tmp_path / "a.pt.tmp").exists()
     ckpt = read_checkpoint(path)
@@ -191,7 +192,8 @@ def test_checkpoint_errors(tmp_path):
         read_checkpoint(tmp_path)
     assert str(exc.value) == f"{tmp_path} is a directory; expected a checkpoint file written by 'hapose train'"
     (tmp_path / "text.pt").write_text("hello")
-    with pytest.raises(CheckpointError, match=r"text.pt is not a readable torch checkpoint \(UnpicklingError\)$"):
+    with pytest.raises(CheckpointError, match=r"text.pt is not a readable torch checkpoint \(not a file torch.save "
+                                              r"wrote\)$"):
         read_checkpoint(tmp_path / "text.pt")
     torch.save({"weights": 1}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError) as exc:
@@ -219,3 +221,77 @@ def test_a_checkpoint_file_takes_the_umask(tmp_path, umask_027):
 
     path = write_checkpoint(tmp_path / "a.pt", {"config": {"model": ModelConfig().model_dump(mode="json")}})
     assert stat.S_IMODE(path.stat().st_mode) == umask_027
+
+
+class _Payload:
+    """A pickle that would create a file when unpickled with the full unpickler."""
+
+    def __init__(self, target: Path):
+        self.target = target
+
+    def __reduce__(self):
+        return (Path.touch, (self.target,))
+
+
+def test_a_checkpoint_is_read_as_data_and_never_runs_code(tmp_path):
+    target = tmp_path / "created-by-the-pickle"
+    torch.save({"format": "hapose-checkpoint", "format_version": 2, "step": _Payload(target)}, tmp_path / "evil.pt")
+    with pytest.raises(CheckpointError) as exc:
+        read_checkpoint(tmp_path / "evil.pt")
+    assert str(exc.value) == (f"{tmp_path / 'evil.pt'} is not a readable torch checkpoint (it holds objects other "
+                              "than tensors and plain values, which hapose does not load: a checkpoint is data, not "
+                              "code)")
+    assert not target.exists()
+    # the full unpickler would have run it: the test's payload is real
+    torch.load(tmp_path / "evil.pt", weights_only=False)
+    assert target.exists()
+
+
+def _tiny_state(**changes):
+    cfg = ModelConfig.model_validate({
+        "sampling": {"num_points": 32},
+        "encoder": {"k": 4, "channels": [8], "embed_dim": 16, "normal_lift": [4, 4]},
+        "attention": {"point_layers": 0, "scan_layers": 1, "scan_ff": 16, "scan_heads": 2, "point_heads": 2},
+        "decoder": {"hidden": [8, 8]}, "window": 3})
+    torch.manual_seed(0)
+    state = {"format": "hapose-checkpoint", "format_version": 2, "config": {"model": cfg.model_dump(mode="json")},
+             "step": 3, "store_fingerprint": "sha256:s", "model": HAPoseNet(cfg).state_dict(), "ema": None}
+    state.update(changes)
+    return {k: v for k, v in state.items() if v is not ...}
+
+
+def test_a_damaged_checkpoint_is_one_line_naming_what_is_wrong(tmp_path):
+    good = _tiny_state()
+    weights = good["model"]
+    first = next(k for k, v in weights.items() if v.is_floating_point() and v.ndim >= 1)
+    nan = {**weights, first: torch.full_like(weights[first], float("nan"))}
+    shape = tuple(weights[first].shape)
+    wrong_shape = {**weights, first: torch.zeros(shape[0] + 1, *shape[1:])}
+    cases = {
+        "no-config": (_tiny_state(config=...), "holds no model config (config.model); it is not a checkpoint "
+                      "'hapose train' wrote, or it is damaged"),
+        "no-model": (_tiny_state(model=...), "holds no weights (model: a state dict of tensors); it is damaged"),
+        "version": (_tiny_state(format_version="2"), "has format_version '2'; expected a whole number"),
+        "no-step": (_tiny_state(step=...), "has step None; expected the training step it was written at, a whole "
+                    "number >= 0"),
+        "no-store": (_tiny_state(store_fingerprint=...), "records no store_fingerprint (the training store's); it "
+                     "is damaged"),
+        "shape": (_tiny_state(model=wrong_shape), f"weight {first} has shape {(shape[0] + 1, *shape[1:])}; its model "
+                  f"config makes it {shape}"),
+        "nan": (_tiny_state(model=nan), f"weight {first} holds NaN or infinite values; the checkpoint is damaged "
+                "(a run that diverged?)"),
+        "missing": (_tiny_state(model={k: v for k, v in weights.items() if k != first}),
+                    f"its weights do not fit its model config (lacks {first}; 1 missing, 0 unexpected)"),
+        "extra": (_tiny_state(model={**weights, "head.extra": torch.zeros(2)}),
+                  "its weights do not fit its model config (has head.extra, which its network does not; 0 missing, "
+                  "1 unexpected)"),
+    }
+    for name, (state, line) in cases.items():
+        path = tmp_path / f"{name}.pt"
+        torch.save(state, path)
+        with pytest.raises(CheckpointError) as exc:
+            read_checkpoint(path)
+        sep = ": " if line.startswith(("weight ", "its weights")) else " "
+        assert str(exc.value) == f"{path}{sep}{line}", name
+    torch.save(good, tmp_path / "good.pt")
+    assert read_checkpoint(tmp_path / "good.pt").step == 3

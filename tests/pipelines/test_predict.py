@@ -123,7 +123,7 @@ def test_predict_bad_input(sample_store, tiny_checkpoint, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(HaposeError) as exc:
         run_predict(sample_store, tmp_path / "junk.pt", tmp_path / "p", progress=False)
-    assert str(exc.value) == f"{tmp_path / 'junk.pt'} is not a readable torch checkpoint (UnpicklingError)"
+    assert str(exc.value) == f"{tmp_path / 'junk.pt'} is not a readable torch checkpoint (not a file torch.save wrote)"
     with pytest.raises(HaposeError) as exc:
         run_predict(sample_store, tiny_checkpoint, tmp_path / "p", sequences=["09"], progress=False)
     assert str(exc.value) == f"{sample_store} has no sequence 09; it holds: 00, 03, 05, 07"
