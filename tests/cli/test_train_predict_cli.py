@@ -246,3 +246,20 @@ def test_predict_never_runs_a_checkpoints_code_and_refuses_a_damaged_one(sample_
     assert (r.exit_code, r.stderr) == (
         2, f"error: {tmp_path / 'cut.pt'} records no store_fingerprint (the training store's); it is damaged\n")
     assert not out.exists()
+
+
+@pytest.mark.kitti
+def test_predict_takes_its_section_and_the_refinement_from_config_and_set(sample_store, checkpoint, tmp_path):
+    (tmp_path / "p.yaml").write_text("predict:\n  stride: 2\n  refine:\n    max_distance: 0.8\n")
+    out = tmp_path / "pred"
+    r = invoke("predict", sample_store, out, "--checkpoint", checkpoint, "--sequences", "07", "--quiet",
+               "--config", tmp_path / "p.yaml", "--set", "refine.offsets=[1, 2]", "--window", 4)
+    assert r.exit_code == 0, r.output
+    params = json.loads((out / "run.json").read_text())["parameters"]
+    assert (params["window"], params["stride"]) == (4, 2)
+    assert (params["refine"]["max_distance"], params["refine"]["offsets"]) == (0.8, [1, 2])
+    assert json.loads((out / "run.json").read_text())["sequences"]["07"]["refine"]["pairs"] == 9 + 8
+    r = invoke("predict", sample_store, tmp_path / "bad", "--checkpoint", checkpoint, "--set", "refine.radius=2")
+    assert r.exit_code == 2
+    assert r.stderr.startswith("error: --set refine.radius=2: unknown key refine.radius; refine has: method, ")
+    assert not (tmp_path / "bad").exists()

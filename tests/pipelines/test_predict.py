@@ -307,6 +307,10 @@ def test_predict_config_from_a_file_options_and_set(tmp_path):
     with pytest.raises(ConfigError) as exc:
         predict_config(config_file=tmp_path / "list.yaml")
     assert str(exc.value) == f"{tmp_path / 'list.yaml'}: predict must hold a mapping of config keys, found list"
+    for path, what in ((tmp_path / "none.yaml", "does not exist"), (tmp_path, "is a folder")):
+        with pytest.raises(ConfigError) as exc:
+            predict_config(config_file=path)
+        assert str(exc.value) == f"{path} {what}; expected a YAML file with a predict: section (docs/prediction.md)"
     # --refine is checked before the other options, as the command line did
     with pytest.raises(ConfigError, match="^--refine 'x': expected none or icp$"):
         predict_config({"stitch": "tree"}, refine="x")

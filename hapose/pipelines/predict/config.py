@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 from pydantic import Field, ValidationError
 
@@ -100,7 +100,7 @@ def check_stitch(stitch: str) -> Stitch:
     """
     if stitch not in STITCHES:
         raise ConfigError(f"--stitch {stitch!r}: expected {' or '.join(STITCHES)}")
-    return stitch  # type: ignore[return-value]  # checked against Stitch's values just above
+    return cast(Stitch, stitch)
 
 
 def predict_config(options: dict[str, Any] | None = None, *, refine: str | None = None,
@@ -148,7 +148,14 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
 
 def _predict_section(path: Path) -> dict[str, Any]:
     """A file's ``predict:`` section (beside which only the other commands' sections may stand),
-    or the whole file as the section when it has none."""
+    or the whole file as the section when it has none.
+
+    Raises:
+        ConfigError: no such file, not YAML, another top-level section, a section of no keys.
+    """
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise ConfigError(f"{path} {what}; expected a YAML file with a predict: section (docs/prediction.md)")
     data = load_yaml_mapping(path)
     if "predict" not in data:
         return data
