@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,31 @@ def make_output_dir(out_dir: Path, files: str = "XX.txt") -> None:
         raise OutputError(f"{out_dir} cannot be created ({exc.strerror}); choose another OUT_DIR") from None
 
 
+def check_not_foreign(out_dir: Path, pose_format: str = "kitti") -> None:
+    """Refuse a folder whose files of the names a run of ``pose_format`` writes (``XX.txt``,
+    ``XX.tum``) another tool or a person wrote: one that holds such a file but no ``run.json`` of
+    a hapose run. (Files of the other format are left as they are, and not replaced.)
+
+    Raises:
+        OutputError: naming the first such file.
+    """
+    written = re.compile(r"\d{2}" + re.escape(trajectory_file_name("", pose_format)))
+    theirs = sorted(p for p in out_dir.iterdir() if written.fullmatch(p.name) and p.is_file())
+    if theirs and not _is_hapose_run(out_dir / "run.json"):
+        raise OutputError(
+            f"{theirs[0]} was not written by hapose ({out_dir} holds no run.json of a hapose run), and a trajectory "
+            "file hapose did not write is never replaced; choose another OUT_DIR"
+        )
+
+
+def _is_hapose_run(path: Path) -> bool:
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and "hapose_version" in record and "method" in record
+
+
 class TrajectoryRun:
     """Writes one run folder: :meth:`write_sequence` for each sequence, then :meth:`finish`.
 
@@ -59,13 +85,17 @@ class TrajectoryRun:
 
     Raises:
         ConfigError: an unknown format.
-        OutputError: ``out_dir`` or a folder above it is a file, or it cannot be created.
+        OutputError: ``out_dir`` or a folder above it is a file, or it cannot be created, or it
+            holds a trajectory file under a name this run writes (``XX.txt``, ``XX.tum``) but no
+            ``run.json`` of a hapose run: a file hapose did not write (a folder of GT poses) is
+            never replaced.
     """
 
     def __init__(self, out_dir: str | Path, method: str, pose_format: str = "kitti"):
         self.pose_format = check_format(pose_format)
         self.out_dir = Path(out_dir)
         make_output_dir(self.out_dir, trajectory_file_name("XX", pose_format))
+        check_not_foreign(self.out_dir, self.pose_format)
         self.method = method
         self.sequences: dict[str, dict] = {}
         self.paths: dict[str, Path] = {}

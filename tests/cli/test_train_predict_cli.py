@@ -263,3 +263,22 @@ def test_predict_takes_its_section_and_the_refinement_from_config_and_set(sample
     assert r.exit_code == 2
     assert r.stderr.startswith("error: --set refine.radius=2: unknown key refine.radius; refine has: method, ")
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.kitti
+def test_predict_and_baseline_never_replace_ground_truth(kitti_sample, sample_store, checkpoint, tmp_path):
+    """Issue 27's case: an OUT_DIR that is a folder of GT poses (``poses/07.txt``, no hapose
+    run.json) is refused, naming the file, and the GT is left as it was."""
+    import shutil
+
+    gt = tmp_path / "poses"
+    gt.mkdir()
+    shutil.copy(kitti_sample / "poses" / "07.txt", gt / "07.txt")
+    before = (gt / "07.txt").read_bytes()
+    line = (f"error: {gt / '07.txt'} was not written by hapose ({gt} holds no run.json of a hapose run), and a "
+            "trajectory file hapose did not write is never replaced; choose another OUT_DIR\n")
+    r = invoke("predict", sample_store, gt, "--checkpoint", checkpoint, "--sequences", "07", "--quiet")
+    assert (r.exit_code, r.stderr) == (2, line)
+    r = invoke("baseline", "kiss-icp", kitti_sample, gt, "--sequences", "07", "-q")
+    assert (r.exit_code, r.stderr) == (2, line)
+    assert (gt / "07.txt").read_bytes() == before and sorted(p.name for p in gt.iterdir()) == ["07.txt"]

@@ -135,3 +135,36 @@ def test_a_run_in_the_other_format_deletes_nothing_and_evaluate_reads_its_format
     assert json.loads((tmp_path / "run.json").read_text())["format"] == "tum"
     assert trajectory_files(tmp_path) == {"00": tmp_path / "00.tum"}
     assert trajectory_files(tmp_path, "kitti") == {"00": user_file}
+
+
+def test_a_run_folder_never_replaces_trajectories_hapose_did_not_write(tmp_path):
+    import json
+
+    from hapose.errors import OutputError
+    from hapose.trajectories import TrajectoryRun
+
+    gt = tmp_path / "poses"
+    gt.mkdir()
+    (gt / "07.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(OutputError) as exc:
+        TrajectoryRun(gt, "hapose")
+    assert str(exc.value) == (
+        f"{gt / '07.txt'} was not written by hapose ({gt} holds no run.json of a hapose run), and a trajectory file "
+        "hapose did not write is never replaced; choose another OUT_DIR"
+    )
+    (gt / "run.json").write_text(json.dumps({"method": "orb-slam"}))  # someone else's record
+    with pytest.raises(OutputError):
+        TrajectoryRun(gt, "hapose")
+    (gt / "00.tum").write_text("")
+    with pytest.raises(OutputError, match="00.tum was not written by hapose"):
+        TrajectoryRun(gt, "hapose", "tum")
+    assert (gt / "07.txt").read_text() == "1 0 0 0 0 1 0 0 0 0 1 0\n"
+    # kiss-icp's own names are never written over by hapose, and hapose's own run may be redone
+    other = tmp_path / "kiss"
+    other.mkdir()
+    (other / "07_poses_kitti.txt").write_text("")
+    TrajectoryRun(other, "hapose")
+    run = TrajectoryRun(tmp_path / "ours", "hapose")
+    run.write_sequence("07", np.tile(np.eye(4), (2, 1, 1)), np.ones(2, bool), np.arange(2) * 0.1, np.eye(4), {})
+    run.finish(parameters={}, sources={}, seconds=1.0)
+    TrajectoryRun(tmp_path / "ours", "hapose")
