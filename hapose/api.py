@@ -139,7 +139,8 @@ class PoseEstimator:
 
 def _as_scan(scan, i: int) -> np.ndarray:
     a = np.asarray(scan)
-    if a.ndim != 2 or a.shape[1] not in (3, 4) or not np.issubdtype(a.dtype, np.number):
+    real = np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)
+    if a.ndim != 2 or a.shape[1] not in (3, 4) or not real:
         raise InvalidDatasetError(
             f"scan {i} has shape {a.shape} ({a.dtype}); expected (N, 3) x y z or (N, 4) x y z reflectance numbers"
         )

@@ -94,6 +94,10 @@ def test_estimate_refuses_what_is_not_a_list_of_scans(estimator):
         estimator.estimate([np.zeros((10, 3)), np.zeros((10, 2))])
     assert str(e.value) == "scan 1 has shape (10, 2) (float64); expected (N, 3) x y z or (N, 4) x y z reflectance " \
                            "numbers"
+    with pytest.raises(InvalidDatasetError) as e:  # complex numbers are not cast to their real part
+        estimator.estimate([np.zeros((10, 3)), np.zeros((10, 3), dtype=complex)])
+    assert str(e.value) == "scan 1 has shape (10, 3) (complex128); expected (N, 3) x y z or (N, 4) x y z " \
+                           "reflectance numbers"
     with pytest.raises(InvalidDatasetError) as e:
         estimator.estimate([np.zeros((10, 3))] * 3, timestamps=[0.0, 0.1])
     assert str(e.value) == "timestamps has shape (2,); expected (3,), one per scan"

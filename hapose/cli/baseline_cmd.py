@@ -8,8 +8,12 @@ import typer
 
 from hapose.cli.common import handle_errors, renamed_option, setup_logging
 
+#: Nothing resumes a baseline run: the same command starts it over.
+INTERRUPTED = ("interrupted: OUT_DIR may hold the sequences finished so far, without run.json; re-run the same "
+               "command to run them all again")
 
-@handle_errors
+
+@handle_errors(interrupted=INTERRUPTED)
 def baseline(
     method: str = typer.Argument(..., help="open3d-multiway (the seed paper's comparison) or kiss-icp."),
     kitti_root: Path = typer.Argument(

@@ -8,8 +8,12 @@ import typer
 
 from hapose.cli.common import handle_errors, renamed_option, setup_logging, storage_option_param, storage_options
 
+#: Nothing resumes a prediction: the same command starts it over.
+INTERRUPTED = ("interrupted: OUT_DIR may hold the sequences finished so far, without run.json; re-run the same "
+               "command to predict them all again")
 
-@handle_errors
+
+@handle_errors(interrupted=INTERRUPTED)
 def predict(
     store: str = typer.Argument(
         ..., help="Store written by 'hapose preprocess' (with its default preset for the bundled model): a folder "

@@ -30,7 +30,7 @@ import numpy as np
 
 from hapose.datasets.text import read_pose_rows, read_text_lines
 from hapose.errors import CorruptScanError, DatasetNotFoundError, InvalidDatasetError
-from hapose.geometry import change_frame, is_rigid, relative_to_first
+from hapose.geometry import change_frame, is_rigid, relative_to_first, rigid_problem
 
 logger = logging.getLogger(__name__)
 
@@ -356,7 +356,7 @@ def _read_calib(path: Path) -> np.ndarray:
     T_cam0_velo[:3] = values["Tr"].reshape(3, 4)
     if not is_rigid(T_cam0_velo, atol=1e-3):
         raise InvalidDatasetError(
-            f"{path}: Tr is not a rigid transform (rotation not orthonormal); "
+            f"{path}: Tr is not a rigid transform ({rigid_problem(T_cam0_velo, atol=1e-3)}); "
             "use the calibration files of the KITTI odometry calib archive"
         )
     return T_cam0_velo

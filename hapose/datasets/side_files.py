@@ -15,7 +15,7 @@ import numpy as np
 
 from hapose.datasets.text import number_row, read_pose_rows, read_text_lines
 from hapose.errors import InvalidDatasetError
-from hapose.geometry import change_frame, is_rigid, relative_to_first
+from hapose.geometry import change_frame, is_rigid, relative_to_first, rigid_problem
 
 _POSE_RULE = ("a pose file holds one pose per scan: KITTI rows of 12 numbers or TUM rows "
               "'timestamp tx ty tz qx qy qz qw'")
@@ -197,6 +197,6 @@ def read_extrinsic(path: str | Path) -> np.ndarray:
         T = np.eye(4)
         T[:3] = values.reshape(3, 4)
         if not is_rigid(T, atol=1e-3):
-            raise InvalidDatasetError(f"{path}:{lineno}: Tr is not a rigid transform (rotation not orthonormal)")
+            raise InvalidDatasetError(f"{path}:{lineno}: Tr is not a rigid transform ({rigid_problem(T, atol=1e-3)})")
         return T
     raise InvalidDatasetError(f"{path} has no 'Tr:' line; {rule}")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from hapose.errors import DatasetNotFoundError, InvalidDatasetError
-from hapose.geometry import from_kitti_rows, is_rigid
+from hapose.geometry import from_kitti_rows, is_rigid, rigid_problem
 
 
 def read_text_lines(path: Path | str, expected: str) -> list[tuple[int, str]]:
@@ -67,7 +67,7 @@ def read_pose_rows(path: Path, num_scans: int | None) -> np.ndarray:
     bad = np.flatnonzero(~is_rigid(T, atol=1e-3))
     if bad.size:
         raise InvalidDatasetError(
-            f"{path}:{int(bad[0]) + 1} is not a rigid transform (rotation not orthonormal)"
+            f"{path}:{int(bad[0]) + 1} is not a rigid transform ({rigid_problem(T[bad[0]], atol=1e-3)})"
         )
     return T
 

@@ -13,6 +13,7 @@ from hapose.geometry.se3 import (
     make_se3,
     nearest_rigid,
     relative_to_first,
+    rigid_problem,
     rotation_about_axis,
     to_kitti_rows,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "from_kitti_rows",
     "inverse",
     "is_rigid",
+    "rigid_problem",
     "make_se3",
     "nearest_rigid",
     "relative_to_first",

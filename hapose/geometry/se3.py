@@ -104,6 +104,22 @@ def is_rigid(T: np.ndarray, atol: float = 1e-4) -> np.ndarray:
     return orth & det & last & finite
 
 
+def rigid_problem(T: np.ndarray, atol: float = 1e-4) -> str:
+    """What keeps one ``(4, 4)`` matrix from being a proper rigid transform, in words (for
+    messages), or ``""`` when it is one (:func:`is_rigid`)."""
+    T = np.asarray(T, dtype=np.float64)
+    if not np.isfinite(T).all():
+        return "non-finite values"
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > atol:
+        return "rotation not orthonormal"
+    if np.linalg.det(R) < 0:
+        return "a reflection: its rotation part has determinant -1"
+    if np.abs(T[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > atol:
+        return "last row not 0 0 0 1"
+    return ""
+
+
 def from_kitti_rows(rows: np.ndarray) -> np.ndarray:
     """KITTI pose rows ``(F, 12)`` (row-major 3x4) -> ``(F, 4, 4)`` transforms."""
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, 12)

@@ -68,3 +68,21 @@ def test_train_says_to_resume_with_resume(monkeypatch, tmp_path):
     r = runner.invoke(app, ["train", str(tmp_path / "s.zarr"), str(tmp_path / "run")], catch_exceptions=False)
     assert r.exit_code == 130
     assert r.stderr == "interrupted: add --resume to the same command to continue from the last checkpoint\n"
+
+
+def test_an_interrupted_prediction_or_baseline_says_it_starts_over(monkeypatch, tmp_path):
+    import hapose.pipelines.baselines as baselines
+    import hapose.pipelines.predict as predict
+    from hapose.cli.app import app
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(predict, "run_predict", interrupted)
+    monkeypatch.setattr(baselines, "run_baseline", interrupted)
+    r = CliRunner().invoke(app, ["predict", str(tmp_path / "s.zarr"), str(tmp_path / "out")])
+    assert (r.exit_code, r.stderr) == (130, "interrupted: OUT_DIR may hold the sequences finished so far, without "
+                                            "run.json; re-run the same command to predict them all again\n")
+    r = CliRunner().invoke(app, ["baseline", "kiss-icp", str(tmp_path), str(tmp_path / "out")])
+    assert (r.exit_code, r.stderr) == (130, "interrupted: OUT_DIR may hold the sequences finished so far, without "
+                                            "run.json; re-run the same command to run them all again\n")

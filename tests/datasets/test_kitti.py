@@ -174,6 +174,17 @@ def test_calib_with_short_row(tiny_kitti):
     assert str(exc.value) == f"{calib}: 'Tr:' has 11 numbers, expected 12 (a row-major 3x4 matrix)"
 
 
+def test_calib_with_a_reflection_says_so(tiny_kitti):
+    calib = tiny_kitti / "sequences" / "00" / "calib.txt"
+    lines = calib.read_text().splitlines()
+    lines[4] = "Tr: 1 0 0 0 0 1 0 0 0 0 -1 0"  # orthonormal, but a mirror
+    calib.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InvalidDatasetError) as exc:
+        open_kitti(tiny_kitti)
+    assert str(exc.value) == (f"{calib}: Tr is not a rigid transform (a reflection: its rotation part has "
+                              "determinant -1); use the calibration files of the KITTI odometry calib archive")
+
+
 def test_empty_velodyne(tiny_kitti):
     velo = tiny_kitti / "sequences" / "00" / "velodyne"
     for p in velo.iterdir():

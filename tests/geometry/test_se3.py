@@ -120,3 +120,16 @@ def test_nearest_rigid_projects_onto_se3():
     flip = np.eye(4)
     flip[2, 2] = -1  # a reflection has no rotation above it: the nearest is the identity's neighbour
     assert np.linalg.det(nearest_rigid(flip)[:3, :3]) == pytest.approx(1.0)
+
+
+def test_rigid_problem_names_what_is_wrong():
+    from hapose.geometry import rigid_problem
+
+    T = np.eye(4)
+    assert rigid_problem(T) == ""
+    assert rigid_problem(np.diag([1.0, 1.0, -1.0, 1.0])) == "a reflection: its rotation part has determinant -1"
+    assert rigid_problem(np.diag([1.0, 2.0, 1.0, 1.0])) == "rotation not orthonormal"
+    last = T.copy()
+    last[3, 0] = 0.5
+    assert rigid_problem(last) == "last row not 0 0 0 1"
+    assert rigid_problem(np.full((4, 4), np.nan)) == "non-finite values"
