@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapose.eval.metrics import rotation_angle, window_ape
-from hapose.geometry import change_frame, relative_to_first
+from hapose.geometry import relative_to_first, velo_to_kitti_camera
 
 #: A window "turns" when its last scan is turned by more than this from its first (rad).
 TURN_THRESHOLD = 0.05
@@ -50,7 +50,7 @@ def window_errors(est_velo: np.ndarray, gt_velo: np.ndarray, T_cam0_velo: np.nda
         est_velo, gt_velo: ``(F, 4, 4)`` ``T_velo0_veloi`` of the same scans.
         T_cam0_velo: the sequence's extrinsic.
     """
-    est, gt = _camera_frame(est_velo, T_cam0_velo), _camera_frame(gt_velo, T_cam0_velo)
+    est, gt = velo_to_kitti_camera(est_velo, T_cam0_velo), velo_to_kitti_camera(gt_velo, T_cam0_velo)
     w = min(window, len(gt))
     out = []
     for s in evenly_spaced_windows(len(gt), w, count):
@@ -59,10 +59,3 @@ def window_errors(est_velo: np.ndarray, gt_velo: np.ndarray, T_cam0_velo: np.nda
         out.append(WindowError(t, r, not is_turning(g), window_ape(np.tile(np.eye(4), (w, 1, 1)), g)[1]))
     return out
 
-
-def _camera_frame(T_velo: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndarray:
-    """``T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)``, the first the identity
-    (as :func:`hapose.trajectories.velo_to_kitti_camera` writes KITTI files)."""
-    T_cam = change_frame(relative_to_first(T_velo), np.linalg.inv(T_cam0_velo))
-    T_cam[0] = np.eye(4)
-    return T_cam

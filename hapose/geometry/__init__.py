@@ -16,6 +16,7 @@ from hapose.geometry.se3 import (
     rigid_problem,
     rotation_about_axis,
     to_kitti_rows,
+    velo_to_kitti_camera,
 )
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "make_se3",
     "nearest_rigid",
     "relative_to_first",
+    "velo_to_kitti_camera",
     "rotation_about_axis",
     "to_kitti_rows",
 ]

@@ -120,6 +120,24 @@ def rigid_problem(T: np.ndarray, atol: float = 1e-4) -> str:
     return ""
 
 
+def velo_to_kitti_camera(T_velo: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndarray:
+    """LiDAR poses -> the KITTI pose-file convention.
+
+    Args:
+        T_velo: ``(F, 4, 4)`` LiDAR poses in any world frame.
+        T_cam0_velo: ``(4, 4)`` the ``Tr`` extrinsic.
+
+    Returns:
+        ``(F, 4, 4)`` ``T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)``, the
+        first exactly the identity.
+    """
+    T_velo = relative_to_first(T_velo)
+    # change_frame(T, X) = inv(X) @ T @ X; with X = inv(T_cam0_velo) that is Tr @ T @ inv(Tr).
+    T_cam = change_frame(T_velo, np.linalg.inv(T_cam0_velo))
+    T_cam[0] = np.eye(4)
+    return T_cam
+
+
 def from_kitti_rows(rows: np.ndarray) -> np.ndarray:
     """KITTI pose rows ``(F, 12)`` (row-major 3x4) -> ``(F, 4, 4)`` transforms."""
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, 12)

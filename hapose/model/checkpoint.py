@@ -100,11 +100,7 @@ class Checkpoint:
     def inference_weights(self) -> dict[str, Any]:
         """The state dict to predict with: the moving average when the run kept one, else the raw
         weights."""
-        ema = self.state.get("ema")
-        if not ema:
-            return dict(self.state["model"])
-        # AveragedModel keeps the network under "module." plus its own update counter.
-        return {k[len("module."):]: v for k, v in ema.items() if k.startswith("module.")}
+        return inference_weights(self.state)
 
     def load_model(self, device: str = "cpu") -> HAPoseNet:
         """The network, its inference weights in place, in eval mode."""
@@ -113,6 +109,16 @@ class Checkpoint:
         model = HAPoseNet(self.model_config).to(device)
         model.load_state_dict(self.inference_weights)
         return model.eval()
+
+
+def inference_weights(state: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint dict's state dict to predict with: the moving average (``ema``) when the run
+    kept one, else the raw weights (``model``)."""
+    ema = state.get("ema")
+    if not ema:
+        return dict(state["model"])
+    # AveragedModel keeps the network under "module." plus its own update counter.
+    return {k[len("module."):]: v for k, v in ema.items() if k.startswith("module.")}
 
 
 def file_sha256(path: str | Path) -> str:
@@ -204,8 +210,7 @@ def _check_contents(path: Path, ckpt: dict[str, Any], model_config: ModelConfig)
                               "number >= 0")
     if not isinstance(ckpt.get("store_fingerprint"), str):
         raise CheckpointError(f"{path} records no store_fingerprint (the training store's); it is damaged")
-    weights = Checkpoint(ckpt, str(path), str(path), "").inference_weights if isinstance(ckpt.get("model"), dict) \
-        else None
+    weights = inference_weights(ckpt) if isinstance(ckpt.get("model"), dict) else None
     if not weights or not all(isinstance(v, torch.Tensor) for v in weights.values()):
         raise CheckpointError(f"{path} holds no weights (model: a state dict of tensors); it is damaged")
     with torch.device("meta"):  # shapes only, no memory

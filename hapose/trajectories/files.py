@@ -74,15 +74,21 @@ def format_of(path: str | Path) -> str:
     return "tum" if name.endswith((".tum", "_tum.txt")) else "kitti"
 
 
-def run_format(folder: str | Path) -> str:
-    """The format ``folder/run.json`` says its trajectories were written in (``kitti`` when it
-    says none or there is no readable run.json)."""
+def run_record(folder: str | Path) -> dict | None:
+    """``folder/run.json`` as a mapping, or None when there is none that reads as one."""
     import json
 
     try:
-        fmt = json.loads((Path(folder) / "run.json").read_text()).get("format")
-    except (OSError, ValueError, AttributeError):
-        return "kitti"
+        record = json.loads((Path(folder) / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def run_format(folder: str | Path) -> str:
+    """The format ``folder/run.json`` says its trajectories were written in (``kitti`` when it
+    says none or there is no readable run.json)."""
+    fmt = (run_record(folder) or {}).get("format")
     return fmt if fmt in FORMATS else "kitti"
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 import hapose
 from hapose.errors import OutputError
-from hapose.trajectories.files import FORMATS, check_format, trajectory_file_name
+from hapose.trajectories.files import FORMATS, check_format, run_record, trajectory_file_name
 from hapose.trajectories.kitti_format import write_kitti_poses, write_text_atomic
 from hapose.trajectories.stitch import drive_trajectory
 from hapose.trajectories.tum_format import write_tum_poses
@@ -58,19 +58,12 @@ def check_not_foreign(out_dir: Path, pose_format: str = "kitti") -> None:
     """
     written = re.compile(r"\d{2}" + re.escape(trajectory_file_name("", pose_format)))
     theirs = sorted(p for p in out_dir.iterdir() if written.fullmatch(p.name) and p.is_file())
-    if theirs and not _is_hapose_run(out_dir / "run.json"):
+    record = run_record(out_dir) if theirs else None
+    if theirs and not (record and "hapose_version" in record and "method" in record):
         raise OutputError(
             f"{theirs[0]} was not written by hapose ({out_dir} holds no run.json of a hapose run), and a trajectory "
             "file hapose did not write is never replaced; choose another OUT_DIR"
         )
-
-
-def _is_hapose_run(path: Path) -> bool:
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(record, dict) and "hapose_version" in record and "method" in record
 
 
 class TrajectoryRun:

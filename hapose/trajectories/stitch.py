@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hapose.geometry import change_frame, inverse, make_se3, relative_to_first
+from hapose.geometry import change_frame, inverse, make_se3, relative_to_first, velo_to_kitti_camera
 
 
 def window_starts(num_scans: int, window: int, stride: int) -> list[int]:
@@ -147,24 +147,6 @@ def interpolate_missing(T: np.ndarray, valid: np.ndarray, times: np.ndarray) -> 
         pos = np.array([np.interp(t, times[idx], T[idx, :3, 3][:, d]) for d in range(3)])
         out[i] = make_se3(R, pos)
     return out
-
-
-def velo_to_kitti_camera(T_velo: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndarray:
-    """LiDAR poses -> the KITTI pose-file convention.
-
-    Args:
-        T_velo: ``(F, 4, 4)`` LiDAR poses in any world frame.
-        T_cam0_velo: ``(4, 4)`` the ``Tr`` extrinsic.
-
-    Returns:
-        ``(F, 4, 4)`` ``T_cam0_0_cam0_i = T_cam0_velo @ T_velo0_veloi @ inv(T_cam0_velo)``, the
-        first exactly the identity.
-    """
-    T_velo = relative_to_first(T_velo)
-    # change_frame(T, X) = inv(X) @ T @ X; with X = inv(T_cam0_velo) that is Tr @ T @ inv(Tr).
-    T_cam = change_frame(T_velo, np.linalg.inv(T_cam0_velo))
-    T_cam[0] = np.eye(4)
-    return T_cam
 
 
 def kitti_camera_to_velo(T_cam: np.ndarray, T_cam0_velo: np.ndarray) -> np.ndarray:

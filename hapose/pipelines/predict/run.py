@@ -146,7 +146,8 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
     """
     t0 = time.perf_counter()
     refine = engine.config.refine is not None
-    valid = seq.array("scan_ok").astype(bool)
+    stored = seq.array("scan_ok").astype(bool)  # the scans the store holds
+    valid = stored.copy()  # and of them, those read (damaged ones left out below)
     indices = np.flatnonzero(valid)
     if len(indices) < 2:
         raise HaposeError(
@@ -177,7 +178,7 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
     info = {
         "num_scans": int(len(valid)),
         "windows": figures.pop("windows"),
-        "missing_frames": [int(f) for f in frame_ids[~seq.array("scan_ok").astype(bool)]],
+        "missing_frames": [int(f) for f in frame_ids[~stored]],
         "damaged_frames": [int(f) for f in frame_ids[sorted(inputs.damaged)]],
         "read_seconds": t_read,
         **figures,
