@@ -131,7 +131,8 @@ class PoseEstimator:
         # what the refinement registers: the scan's points and its ground, as a store keeps them
         registration = [np.vstack([r[:, :6], g[:, :6]]) for r, g in zip(rows, ground)] if ground else \
             [r[:, :6] for r in rows]
-        poses_velo, _ = self._engine.trajectory(self._engine.sample(rows, indices), registration, progress=progress)
+        samples = self._engine.sample(rows, indices)
+        poses_velo = self._engine.trajectory(samples, registration, progress=progress).poses_velo
         T = np.full((K, 4, 4), np.nan)
         T[valid] = poses_velo
         return interpolate_missing(T, valid, times)

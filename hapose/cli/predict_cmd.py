@@ -13,6 +13,19 @@ INTERRUPTED = ("interrupted: OUT_DIR may hold the sequences finished so far, wit
                "command to predict them all again")
 
 
+def refine_line(refine: dict) -> str:
+    """One line of what the refinement did: the guesses that won, the weak scans, the loops."""
+    from hapose.registration.quality import ranges
+
+    won = ", ".join(f"{n} {g}" for g, n in sorted(refine["guesses_won"].items(), key=lambda kv: -kv[1]))
+    weak = refine["weak_scans"]
+    weak_text = f"{len(weak)} scans weakly registered: {ranges(weak)}" if weak else "no scan weakly registered"
+    lc = refine.get("loop_closure")
+    loops = "loops off" if lc is None else (
+        f"{len(lc['loops'])} loops closed of {lc['candidates']} candidates")
+    return f"refined: steps from {won}; {weak_text}; {loops}"
+
+
 @handle_errors(interrupted=INTERRUPTED)
 def predict(
     store: str = typer.Argument(
@@ -56,6 +69,11 @@ def predict(
         help="none (the network alone; default) or icp (point-to-plane ICP between nearby scans from the network's "
         "poses, then one pose graph over the drive).",
     ),
+    loops: str | None = typer.Option(
+        None, "--loops",
+        help="on (default with --refine icp) or off: close the drive's loops, revisits found by position and "
+        "verified on local maps, as robust edges of the pose graph.",
+    ),
     config: Path | None = typer.Option(
         None, "--config",
         help="YAML with a predict: section (window, stride, batch_size, device, stitch, seed, passes, and refine: "
@@ -85,7 +103,7 @@ def predict(
     given = {"window": window, "stride": stride, "batch_size": batch_size, "device": device, "stitch": stitch,
              "passes": passes}
     cfg = predict_config({k: v for k, v in given.items() if v is not None}, refine=refine, config_file=config,
-                         set_options=[item.strip() for item in set_options or []])
+                         set_options=[item.strip() for item in set_options or []], loops=loops)
     names = parse_sequences(sequences) if sequences is not None else None
     report = run_predict(
         store,
@@ -104,6 +122,8 @@ def predict(
             f"sequence {name}: {info['num_scans']} scans in {info['windows']} windows, "
             f"{info['scans_per_second']:.1f} scans/s -> {report.paths[name]}"
         )
+        if "refine" in info:
+            typer.echo(f"  {refine_line(info['refine'])}")
     typer.echo(
         f"predicted {report.scans} scans in {report.seconds:.1f} s ({report.scans_per_second:.1f} scans/s); "
         f"{out_dir / 'run.json'}"

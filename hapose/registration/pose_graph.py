@@ -60,6 +60,18 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
+def edge_information(T_i_j: np.ndarray, information: np.ndarray, sigma: float) -> np.ndarray:
+    """A registration's information (left perturbation of ``T_i_j`` in frame i, per correspondence,
+    :func:`hapose.registration.icp.plane_information`) in the coordinates of this graph's error,
+    ``e = M delta`` with ``M = [[R^T, 0], [-[t]x, I]]``, scaled by ``1 / sigma**2``."""
+    R, t = T_i_j[:3, :3], T_i_j[:3, 3]
+    M_inv = np.zeros((6, 6))
+    M_inv[:3, :3] = R
+    M_inv[3:, :3] = skew(t) @ R
+    M_inv[3:, 3:] = np.eye(3)
+    return M_inv.T @ information @ M_inv / sigma**2
+
+
 def _right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     """``(E, 3, 3)`` the inverse right Jacobian of SO(3) at rotation vectors ``(E, 3)``."""
     theta = np.linalg.norm(phi, axis=1)[:, None, None]

@@ -6,7 +6,9 @@ identity), refinement
 
 1. registers every consecutive pair ``(i, i + 1)`` with point-to-plane ICP, seeded by the
    initial trajectory's relative pose (``init="poses"``), or sequentially by the previous
-   refined step (``init="constant-velocity"``);
+   refined step (``init="constant-velocity"``); where that first guess registers poorly or its
+   result disagrees with the previous refined step, the other guesses (constant velocity, the
+   identity) are tried too and the best registration is kept (:mod:`.guesses`);
 2. registers the pairs further apart (``offsets``: by default 2, 4, 10, 20 and 40 scans
    apart), seeded by composing the refined consecutive steps between them, which are closer
    than any initial guess; they are what holds a long drive's drift down, as a local map does
@@ -15,8 +17,10 @@ identity), refinement
    starting at every scan would cost as much again for constraints that barely differ;
 3. puts all of them in one pose graph over the whole drive (:mod:`.pose_graph`): consecutive
    pairs as odometry edges, the others as robust edges, each with its ICP information; a
-   consecutive pair that ICP could not register keeps the initial guess as a weak edge, so the
-   graph stays connected.
+   consecutive pair that no guess registers keeps its best guess as a weak edge, so the graph
+   stays connected, and its scan is marked weak (:mod:`.quality`);
+4. closes the drive's loops (:mod:`.loops`, ``loops.enabled``): revisits found by position,
+   verified on local maps, added to the same graph as robust edges, solved again.
 
 Every window of the drive is a connected piece of that graph, so the windows are fused through
 their shared scans and the pairs that cross them instead of being chained, and a window-sized
@@ -38,8 +42,10 @@ from pydantic import Field, field_validator
 
 from hapose.config import StrictModel
 from hapose.geometry import inverse
+from hapose.registration.guesses import GuessPolicy, StepChoice, choose_step
 from hapose.registration.icp import PairResult, register_pair, to_cloud
-from hapose.registration.pose_graph import PoseEdge, optimize_pose_graph, skew
+from hapose.registration.loops import LoopClosure, LoopConfig, close_loops
+from hapose.registration.pose_graph import PoseEdge, edge_information, optimize_pose_graph
 
 logger = logging.getLogger(__name__)
 
@@ -74,6 +80,25 @@ class RefineConfig(StrictModel):
     min_correspondences: int = Field(
         100, ge=1, description="matched points below which a pair is dropped, whatever their share (a near-empty scan)"
     )
+    guesses: tuple[Literal["constant-velocity", "identity"], ...] = Field(
+        ("constant-velocity", "identity"),
+        description="the other guesses a consecutive pair starts from where its first registers poorly or its result "
+                    "disagrees with constant velocity; (): the first guess only",
+    )
+    retry_fitness: float = Field(
+        0.5, ge=0, le=1, description="a consecutive pair's first guess registering below this fitness tries the others"
+    )
+    basin_m: float = Field(
+        0.5, gt=0, description="m: a first result further than this from the constant-velocity step tries the others"
+    )
+    basin_rad: float = Field(0.05, gt=0, description="rad: the same for rotation")
+    duplicate_m: float = Field(0.1, ge=0, description="m: a guess this close to one already tried is not tried again")
+    duplicate_rad: float = Field(0.01, ge=0, description="rad: the same for rotation")
+    weak_eigenvalue: float = Field(
+        0.01, ge=0, le=1 / 3,
+        description="a scan whose registration constrains some direction less than this (the smallest eigenvalue of "
+                    "its per-point translation information, at most 1/3) is marked weak",
+    )
     max_correction_m: float = Field(2.0, gt=0, description="a pair moved further than this from its guess is dropped")
     max_correction_rad: float = Field(0.2, gt=0, description="the same for rotation")
     point_sigma: float = Field(0.1, gt=0, description="m: scales ICP's per-point information into edge weights")
@@ -81,6 +106,7 @@ class RefineConfig(StrictModel):
     fallback_sigma_rad: float = Field(0.02, gt=0, description="rad: the same for rotation")
     graph_iterations: int = Field(20, ge=1, description="Gauss-Newton steps of the drive's pose graph at most")
     threads: int = Field(0, ge=0, description="pairs registered at once; 0 = one per core")
+    loops: LoopConfig = Field(default_factory=LoopConfig, description="loop closure over the whole drive")
 
     @field_validator("offsets")
     @classmethod
@@ -96,10 +122,12 @@ class RefineResult:
 
     Attributes:
         poses_velo: ``(F, 4, 4)`` ``T_velo0_veloi``, the first the identity.
-        pairs: every registered pair.
+        pairs: every registered pair kept (the consecutive pairs' chosen registrations first).
+        steps: per consecutive pair ``(i, i + 1)``, which guess it kept and which it tried.
         seconds: wall time of the whole refinement (ICP, graph, reading scans through the loader).
         graph_seconds: of which the pose graph.
         graph_iterations: its Gauss-Newton steps.
+        weak_eigenvalue: the threshold that marks a scan weak (:func:`.quality.scan_quality`).
     """
 
     poses_velo: np.ndarray
@@ -107,32 +135,44 @@ class RefineResult:
     seconds: float = 0.0
     graph_seconds: float = 0.0
     graph_iterations: int = 0
+    steps: list[StepChoice] = field(default_factory=list)
+    weak_eigenvalue: float = 0.0
+    loops: LoopClosure | None = None
+    loop_map_half: int = 0
+
+    def quality(self) -> dict[str, np.ndarray]:
+        """Per scan, how it was registered (:func:`.quality.scan_quality`)."""
+        from hapose.registration.quality import scan_quality
+
+        loop_scans = self.loops.loop_scans(self.loop_map_half) if self.loops is not None else set()
+        return scan_quality(self.steps, len(self.poses_velo), self.weak_eigenvalue, sorted(loop_scans))
 
     def summary(self) -> dict:
         """The figures ``run.json`` records (JSON-serialisable)."""
+        from hapose.registration.quality import weak_scans
+
         acc = [p for p in self.pairs if p.accepted]
+        won: dict[str, int] = {}
+        tried: dict[str, int] = {}
+        for c in self.steps:
+            won[c.guess] = won.get(c.guess, 0) + 1
+            for g in c.tried:
+                tried[g] = tried.get(g, 0) + 1
         return {
             "pairs": len(self.pairs),
             "pairs_accepted": len(acc),
             "pairs_dropped": [[p.i, p.j] for p in self.pairs if not p.accepted],
+            "guesses_won": won,
+            "guesses_tried": tried,
+            "weak_scans": weak_scans(self.quality()),
             "median_fitness": float(np.median([p.fitness for p in acc])) if acc else None,
             "median_rmse_m": float(np.median([p.rmse for p in acc])) if acc else None,
             "icp_seconds": float(sum(p.seconds for p in self.pairs)),
             "graph_seconds": self.graph_seconds,
             "graph_iterations": self.graph_iterations,
+            "loop_closure": self.loops.summary() if self.loops is not None else None,
             "seconds": self.seconds,
         }
-
-
-def _edge_information(p: PairResult, sigma: float) -> np.ndarray:
-    """ICP's information (left perturbation of ``T_i_j`` in frame i) in the coordinates of the
-    pose graph's error, ``e = M delta`` with ``M = [[R^T, 0], [-[t]x, I]]``, scaled by ``sigma``."""
-    R, t = p.T_i_j[:3, :3], p.T_i_j[:3, 3]
-    M_inv = np.zeros((6, 6))
-    M_inv[:3, :3] = R
-    M_inv[3:, :3] = skew(t) @ R
-    M_inv[3:, 3:] = np.eye(3)
-    return M_inv.T @ p.information @ M_inv / sigma**2
 
 
 class _Clouds:
@@ -159,6 +199,7 @@ def refine_trajectory(
     config: RefineConfig | None = None,
     *,
     init: Init = "poses",
+    poses_name: str = "poses",
     on_pairs: Callable[[int], None] | None = None,
 ) -> RefineResult:
     """Refine a drive's trajectory; see the module docstring.
@@ -169,7 +210,9 @@ def refine_trajectory(
         init_poses: ``(F, 4, 4)`` ``T_velo0_veloi``, the initial trajectory (``init="poses"``);
             ignored with ``init="constant-velocity"``.
         config: the settings (default :class:`RefineConfig`).
-        init: where the consecutive pairs' guesses come from.
+        init: where the consecutive pairs' first guesses come from.
+        poses_name: the name ``init_poses``'s steps get in :attr:`RefineResult.steps` and
+            ``run.json`` (``network`` in ``hapose predict``).
         on_pairs: optional ``callback(n)`` after each block of registered pairs.
 
     Returns:
@@ -179,7 +222,7 @@ def refine_trajectory(
     t0 = time.perf_counter()
     F = int(num_scans)
     if F < 2:
-        return RefineResult(np.eye(4)[None].repeat(max(F, 1), 0), [], 0.0)
+        return RefineResult(np.eye(4)[None].repeat(max(F, 1), 0), [], 0.0, weak_eigenvalue=config.weak_eigenvalue)
     if init == "poses":
         if init_poses is None or len(init_poses) != F:
             raise ValueError(f"init 'poses' needs init_poses of shape ({F}, 4, 4)")
@@ -194,33 +237,44 @@ def refine_trajectory(
         max_distance=config.max_distance, max_iterations=config.max_iterations, min_fitness=config.min_fitness,
         min_correspondences=config.min_correspondences, tolerance=config.tolerance,
         max_correction=(config.max_correction_m, config.max_correction_rad))
+    policy = GuessPolicy(
+        alternates=tuple(g for g in config.guesses if not (init == "constant-velocity" and g == init)),
+        retry_fitness=config.retry_fitness, basin=(config.basin_m, config.basin_rad),
+        duplicate=(config.duplicate_m, config.duplicate_rad), max_distance=config.max_distance)
     clouds = _Clouds(load_rows)
-    steps: list[PairResult] = []
+    choices: list[StepChoice] = []
     far: list[PairResult] = []
     d_max = max(config.offsets)
     block = max(8 * threads, 2 * d_max)
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        # 1. consecutive pairs, block by block (so only a block's clouds are held)
+        # 1. consecutive pairs, block by block (so only a block's clouds are held): the first
+        # guesses at once where they are known up front, then in order, the others where needed
         for b in range(0, F - 1, block):
             idx = range(b, min(b + block, F - 1))
             for i in range(idx.start, idx.stop + 1):
                 clouds(i)
-            if guesses is not None:
-                futures = [pool.submit(register_pair, i, i + 1, clouds(i), clouds(i + 1), guesses[i], **kw)
-                           for i in idx]
-                steps.extend(f.result() for f in futures)
-            else:
-                for i in idx:
-                    prev = steps[-1].T_i_j if steps and steps[-1].accepted else (
-                        steps[-1].init_T_i_j if steps else np.eye(4))
-                    steps.append(register_pair(i, i + 1, clouds(i), clouds(i + 1), prev, **kw))
+            firsts = [pool.submit(register_pair, i, i + 1, clouds(i), clouds(i + 1), guesses[i], **kw)
+                      for i in idx] if guesses is not None else None
+            for n, i in enumerate(idx):
+                velocity = choices[-1].step if choices else None
+
+                def register(T: np.ndarray, i: int = i) -> PairResult:
+                    return register_pair(i, i + 1, clouds(i), clouds(i + 1), T, **kw)
+
+                if firsts is not None:
+                    first, name = firsts[n].result(), poses_name
+                else:
+                    first = register(np.eye(4) if velocity is None else velocity)
+                    name = "identity" if velocity is None else "constant-velocity"
+                choices.append(choose_step(first, name, velocity, policy, register))
             if on_pairs is not None:
                 on_pairs(len(idx))
             # 2. the pairs further apart whose scans are all loaded now, seeded by the refined steps
-            far.extend(_register_far(pool, clouds, steps, config.offsets, config.pairs_spanning,
+            far.extend(_register_far(pool, clouds, [c.step for c in choices], config.offsets, config.pairs_spanning,
                                      {**kw, "max_distance": config.far_distance}, range(idx.start + 1, idx.stop + 1)))
             clouds.drop_below(idx.stop + 1 - d_max)
-    step_T = [p.T_i_j if p.accepted else p.init_T_i_j for p in steps]
+    steps = [c.pair for c in choices]
+    step_T = [c.step for c in choices]
     chain = np.tile(np.eye(4), (F, 1, 1))
     for i, T in enumerate(step_T):
         chain[i + 1] = chain[i] @ T
@@ -228,26 +282,35 @@ def refine_trajectory(
     edges = []
     for p in steps:
         if p.accepted:
-            edges.append(PoseEdge(p.i, p.j, p.T_i_j, _edge_information(p, config.point_sigma)))
+            edges.append(PoseEdge(p.i, p.j, p.T_i_j, edge_information(p.T_i_j, p.information, config.point_sigma)))
         else:
-            logger.info("pair %d-%d not registered (fitness %.2f); the initial guess stays", p.i, p.j, p.fitness)
+            logger.info("pair %d-%d not registered (fitness %.2f); its best guess stays", p.i, p.j, p.fitness)
             edges.append(PoseEdge(p.i, p.j, p.init_T_i_j, fallback))
-    edges += [PoseEdge(p.i, p.j, p.T_i_j, _edge_information(p, config.point_sigma), robust=True)
+    edges += [PoseEdge(p.i, p.j, p.T_i_j, edge_information(p.T_i_j, p.information, config.point_sigma), robust=True)
               for p in far if p.accepted]
     tg = time.perf_counter()
     graph = optimize_pose_graph(chain, edges, iterations=config.graph_iterations)
     graph_seconds = time.perf_counter() - tg
-    poses = np.einsum("ab,kbc->kac", inverse(graph.poses[0]), graph.poses)
+    world = graph.poses
+    loops = None
+    if config.loops.enabled:
+        # 4. the drive's loops, as robust edges of the same graph (.loops)
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            loops = close_loops(load_rows, world, edges, config.loops, point_sigma=config.point_sigma,
+                                graph_iterations=config.graph_iterations, pool=pool)
+        world = loops.poses
+        graph_seconds += loops.graph_seconds
+    poses = np.einsum("ab,kbc->kac", inverse(world[0]), world)
     poses[0] = np.eye(4)
-    return RefineResult(poses, steps + far, time.perf_counter() - t0, graph_seconds, graph.iterations)
+    return RefineResult(poses, steps + far, time.perf_counter() - t0, graph_seconds, graph.iterations,
+                        choices, config.weak_eigenvalue, loops, config.loops.map_half)
 
 
-def _register_far(pool, clouds: _Clouds, steps: list[PairResult], offsets, spanning: int, kw: dict,
+def _register_far(pool, clouds: _Clouds, step_T: list[np.ndarray], offsets, spanning: int, kw: dict,
                   new: range) -> list[PairResult]:
     """Pairs ``(j - d, j)`` for ``d > 1`` in ``offsets`` and the scans ``j`` in ``new`` (the scans
     whose step was just registered, so each pair is registered once) that are multiples of
-    ``d // spanning``, seeded by the composed refined steps between them."""
-    step_T = [p.T_i_j if p.accepted else p.init_T_i_j for p in steps]
+    ``d // spanning``, seeded by the composed refined steps ``step_T`` between them."""
     futures = []
     for j in new:
         for d in offsets:

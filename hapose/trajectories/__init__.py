@@ -15,6 +15,7 @@ from hapose.trajectories.kitti_format import (
     write_kitti_poses,
     write_text_atomic,
 )
+from hapose.trajectories.quality_file import QUALITY_SUFFIX, quality_file_name, read_quality, write_quality
 from hapose.trajectories.run import TrajectoryRun
 from hapose.trajectories.stitch import (
     STITCHERS,
@@ -30,6 +31,10 @@ from hapose.trajectories.stitch import (
 from hapose.trajectories.tum_format import read_tum_poses, write_tum_poses
 
 __all__ = [
+    "QUALITY_SUFFIX",
+    "quality_file_name",
+    "read_quality",
+    "write_quality",
     "FORMATS",
     "STITCHERS",
     "TrajectoryRun",

@@ -20,6 +20,7 @@ import hapose
 from hapose.errors import OutputError
 from hapose.trajectories.files import FORMATS, check_format, run_record, trajectory_file_name
 from hapose.trajectories.kitti_format import write_kitti_poses, write_text_atomic
+from hapose.trajectories.quality_file import quality_file_name, write_quality
 from hapose.trajectories.stitch import drive_trajectory
 from hapose.trajectories.tum_format import write_tum_poses
 
@@ -123,6 +124,11 @@ class TrajectoryRun:
         self.paths[name] = path
         self.scans += len(valid)
         return path
+
+    def write_quality(self, name: str, columns: dict[str, np.ndarray]) -> Path:
+        """Write ``XX.quality.csv``, the sequence's per-scan quality (one row a scan of the
+        sequence), beside its trajectory file."""
+        return write_quality(self.out_dir / quality_file_name(name), columns)
 
     def finish(self, *, parameters: dict, sources: dict, seconds: float, notes: dict | None = None) -> Path:
         """Write ``run.json``.

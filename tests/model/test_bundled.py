@@ -43,14 +43,23 @@ def test_the_bundled_model_ships_small_and_records_its_training():
 @pytest.mark.kitti
 def test_predict_with_the_bundled_model_then_refined(sample_store, tmp_path):
     from hapose.eval.metrics import window_ape
+    from hapose.registration.quality import COLUMNS
     from hapose.store import PoseStore
-    from hapose.trajectories import read_kitti_poses, velo_to_kitti_camera
+    from hapose.trajectories import read_kitti_poses, read_quality, velo_to_kitti_camera
 
     r = invoke("predict", sample_store, tmp_path / "net", "--sequences", "07", "--quiet")
     assert r.exit_code == 0, r.output
     r = invoke("predict", sample_store, tmp_path / "icp", "--sequences", "07", "--refine", "icp", "--quiet")
     assert r.exit_code == 0, r.output
+    # the refinement's line: the 9 steps from the network, none weak, no revisit in 10 scans
+    assert "  refined: steps from 9 network; no scan weakly registered; 0 loops closed of 0 candidates\n" in r.stdout
+    quality = read_quality(tmp_path / "icp" / "07.quality.csv")
+    assert list(quality) == list(COLUMNS) and quality["frame"].tolist() == list(range(10))
+    assert quality["guess"].tolist() == ["origin"] + ["network"] * 9
+    assert quality["registered"].tolist() == [1] * 10 and quality["weak"].tolist() == [0] * 10
+    assert (quality["fitness"][1:] > 0.5).all() and (quality["weakest"][1:] > 0.01).all()
     run = json.loads((tmp_path / "icp" / "run.json").read_text())
+    assert run["sequences"]["07"]["refine"]["guesses_won"] == {"network": 9}
     assert run["checkpoint"] == f"bundled:{BUNDLED_NAME}"
     assert run["checkpoint_sha256"] == read_bundled_checkpoint().sha256
     assert run["preprocess_check"] == "same"

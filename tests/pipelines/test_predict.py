@@ -311,6 +311,18 @@ def test_predict_config_from_a_file_options_and_set(tmp_path):
         with pytest.raises(ConfigError) as exc:
             predict_config(config_file=path)
         assert str(exc.value) == f"{path} {what}; expected a YAML file with a predict: section (docs/prediction.md)"
+    # --loops sets the refinement's loop closure, over the file's; it needs the refinement on
+    (tmp_path / "l.yaml").write_text("predict:\n  refine:\n    loops:\n      stride: 5\n")
+    cfg = predict_config(refine="icp", config_file=tmp_path / "l.yaml", loops="off")
+    assert (cfg.refine.loops.enabled, cfg.refine.loops.stride) == (False, 5)
+    assert predict_config(refine="icp", loops="on").refine.loops.enabled
+    assert predict_config(refine="icp").refine.loops.enabled  # on by default
+    assert not predict_config(set_options=["refine.loops.enabled=false"]).refine.loops.enabled
+    for kwargs, line in (({"loops": "off"}, "--loops off sets the refinement's loop closure: give --refine icp too"),
+                         ({"refine": "icp", "loops": "yes"}, "--loops 'yes': expected on or off")):
+        with pytest.raises(ConfigError) as exc:
+            predict_config(**kwargs)
+        assert str(exc.value) == line
     # --refine is checked before the other options, as the command line did
     with pytest.raises(ConfigError, match="^--refine 'x': expected none or icp$"):
         predict_config({"stitch": "tree"}, refine="x")

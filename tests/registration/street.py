@@ -50,6 +50,24 @@ def drive(num: int, rng: np.random.Generator, step: float = 1.5, yaw: float = 0.
         S = make_se3(Rotation.from_euler("zyx", [yaw, 0.002 * np.sin(k), 0.0]).as_matrix(), [step, 0.05 * np.cos(k), 0])
         poses.append(poses[-1] @ S)
     poses = np.stack(poses)
+    return poses, scans_at(world, poses, rng)
+
+
+def round_trip(num: int, rng: np.random.Generator, step: float = 1.5):
+    """True poses out along the street (``num`` scans), a U-turn and back in the other lane (``num``
+    scans): a drive that revisits the whole street in the opposite direction, and its scans."""
+    world = street(rng)
+    out = [make_se3(np.eye(3), [k * step, 0.0, 0.0]) for k in range(num)]
+    x_end = (num - 1) * step
+    turn = [make_se3(Rotation.from_euler("z", a).as_matrix(), [x_end + 2.0 * np.sin(a), 2.0 - 2.0 * np.cos(a), 0.0])
+            for a in np.linspace(0, np.pi, 6)[1:-1]]
+    back = [make_se3(Rotation.from_euler("z", np.pi).as_matrix(), [x_end - k * step, 4.0, 0.0]) for k in range(num)]
+    poses = np.stack(out + turn + back)
+    return poses, scans_at(world, poses, rng)
+
+
+def scans_at(world: np.ndarray, poses: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+    """Each pose's scan of the ``world`` points within 40 m, in its own frame (3,000 points, 1 cm noise)."""
     scans = []
     for T in poses:
         T_k_w = inverse(T)
@@ -59,7 +77,7 @@ def drive(num: int, rng: np.random.Generator, step: float = 1.5, yaw: float = 0.
         idx = np.flatnonzero(near)
         idx = rng.choice(idx, size=min(len(idx), 3000), replace=False)
         scans.append(np.hstack([p[idx] + rng.normal(0, 0.01, (len(idx), 3)), n[idx]]).astype(np.float32))
-    return poses, scans
+    return scans
 
 
 def perturbed(poses: np.ndarray, rng: np.random.Generator, t_sigma: float, r_sigma: float) -> np.ndarray:

@@ -104,7 +104,8 @@ def check_stitch(stitch: str) -> Stitch:
 
 
 def predict_config(options: dict[str, Any] | None = None, *, refine: str | None = None,
-                   config_file: str | Path | None = None, set_options: Sequence[str] = ()) -> PredictConfig:
+                   config_file: str | Path | None = None, set_options: Sequence[str] = (),
+                   loops: str | None = None) -> PredictConfig:
     """A :class:`PredictConfig` from, in this order (a later one wins): its defaults, the
     ``predict:`` section of ``config_file`` (or the whole file when it has none), ``options``
     (the command line's options that were given), ``refine`` and ``--set KEY=VALUE`` items.
@@ -116,6 +117,8 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
         config_file: a YAML file; its ``refine:`` section sets :class:`RefineConfig`.
         set_options: ``section.key=value`` items (``refine.max_distance=0.8``; a key under
             ``refine`` turns the refinement on with its defaults for the rest).
+        loops: ``on`` or ``off``: the refinement's loop closure (``refine.loops.enabled``), over
+            the file's; None leaves it. It needs the refinement on.
 
     Raises:
         ConfigError: a file that is not YAML or holds unknown keys or bad values, an unknown
@@ -133,6 +136,12 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
         data[key] = check_stitch(value) if key == "stitch" else value
     if refine is not None:
         data["refine"] = None if refine == "none" else (data.get("refine") or {})
+    if loops is not None:
+        if loops not in ("on", "off"):
+            raise ConfigError(f"--loops {loops!r}: expected on or off")
+        if data.get("refine") is None:
+            raise ConfigError(f"--loops {loops} sets the refinement's loop closure: give --refine icp too")
+        data["refine"] = {**data["refine"], "loops": {**(data["refine"].get("loops") or {}), "enabled": loops == "on"}}
     parsed = parse_set_options(list(set_options), PredictConfig)
     try:
         config = PredictConfig.model_validate(data)

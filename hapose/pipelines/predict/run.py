@@ -18,6 +18,8 @@ import numpy as np
 
 from hapose.errors import DamagedScanError, HaposeError, StoreError, StoreMismatchError
 from hapose.pipelines.predict.config import PredictConfig
+from hapose.registration.quality import ranges, sequence_quality, weak_scans
+from hapose.trajectories.quality_file import quality_file_name
 
 if TYPE_CHECKING:
     from hapose.model import Checkpoint
@@ -170,11 +172,17 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
     t_read = time.perf_counter() - t0
     if refine and not seq.has_ground:
         warn_no_ground(seq)
-    poses_velo, figures = engine.trajectory(inputs.samples, inputs.registration_rows, name=seq.name,
-                                            progress=progress)
-    if refine:
-        figures["refine"]["ground"] = seq.has_ground
+    poses_velo, figures, refined = engine.trajectory(inputs.samples, inputs.registration_rows, name=seq.name,
+                                                     progress=progress)
     frame_ids = seq.array("frame_ids")
+    if refined is not None:
+        figures["refine"]["ground"] = seq.has_ground
+        quality = sequence_quality(refined.quality(), valid, frame_ids)
+        weak = weak_scans(quality)
+        figures["refine"]["weak_scans"] = weak
+        if weak:
+            logger.info("sequence %s: %d scans weakly registered: %s (%s)", seq.name, len(weak), ranges(weak),
+                        quality_file_name(seq.name))
     info = {
         "num_scans": int(len(valid)),
         "windows": figures.pop("windows"),
@@ -184,6 +192,8 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
         **figures,
     }
     run.write_sequence(seq.name, poses_velo, valid, seq.array("timestamps"), seq.T_cam0_velo, info)
+    if refined is not None:
+        run.write_quality(seq.name, quality)
     # the whole sequence, its trajectory file written
     info["seconds"] = time.perf_counter() - t0
     info["scans_per_second"] = len(valid) / info["seconds"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -23,6 +23,22 @@ if TYPE_CHECKING:
     from hapose.model import Checkpoint, SampledScans
     from hapose.registration.refine import Init, RefineConfig, RefineResult
     from hapose.store import StoredSequence
+
+
+class SequenceTrajectory(NamedTuple):
+    """One sequence's trajectory (:meth:`InferenceEngine.trajectory`).
+
+    Attributes:
+        poses_velo: ``(K, 4, 4)`` ``T_velo0_veloi`` of the K valid scans.
+        figures: what ``run.json`` records (``windows``, ``inference_seconds``,
+            ``seconds_per_window``, and ``refine`` with ``refine_seconds_per_window`` when refined).
+        refined: the refinement's result (its per-scan quality, :meth:`RefineResult.quality`);
+            None for the network alone.
+    """
+
+    poses_velo: np.ndarray
+    figures: dict[str, Any]
+    refined: RefineResult | None
 
 
 class InferenceEngine:
@@ -94,10 +110,10 @@ class InferenceEngine:
 
         rows = list(registration_rows)
         return refine_trajectory(lambda k: rows[k], len(rows), init_poses, config or self.config.refine,
-                                 init=init, on_pairs=on_pairs)
+                                 init=init, poses_name="network", on_pairs=on_pairs)
 
     def trajectory(self, samples: Sequence[SampledScans], registration_rows: Sequence[np.ndarray] | None = None, *,
-                   name: str = "", progress: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
+                   name: str = "", progress: bool = False) -> SequenceTrajectory:
         """One sequence's trajectory: windows through the network, stitched, then refined when
         ``config.refine`` is set.
 
@@ -107,9 +123,7 @@ class InferenceEngine:
             name: the sequence, for the progress bars (``predict XX``, ``refine XX``).
 
         Returns:
-            ``(poses_velo, info)``: ``(K, 4, 4)`` ``T_velo0_veloi`` of the K valid scans, and the
-            figures ``run.json`` records (``windows``, ``inference_seconds``, ``seconds_per_window``,
-            and ``refine`` with ``refine_seconds_per_window`` when refined).
+            The :class:`SequenceTrajectory`.
         """
         from tqdm.auto import tqdm
 
@@ -123,6 +137,7 @@ class InferenceEngine:
         info: dict[str, Any] = {"windows": len(starts), "inference_seconds": t_infer,
                                 "seconds_per_window": t_infer / len(starts)}
         poses_velo = self.stitch(K, starts, window_poses)
+        refined = None
         if self.config.refine is not None:
             if registration_rows is None:
                 raise ValueError("the refinement needs the scans' registration rows")
@@ -135,7 +150,7 @@ class InferenceEngine:
             info["refine"] = refined.summary()
             info["refine_seconds_per_window"] = refined.seconds / len(starts)
             info["seconds_per_window"] = (t_infer + refined.seconds) / len(starts)
-        return poses_velo, info
+        return SequenceTrajectory(poses_velo, info, refined)
 
     def network_trajectory(self, samples: Sequence[SampledScans]) -> np.ndarray:
         """The network's stitched trajectory alone, ``(K, 4, 4)`` ``T_velo0_veloi``, whatever
