@@ -37,7 +37,11 @@ def evaluate(
     json_path: Path | None = typer.Option(
         None, "--json", help="Write the full report as JSON to this file; - writes it to stdout (the table to stderr)."
     ),
-    plots: Path | None = typer.Option(None, "--plots", help="Write XX_top.png and XX_errors.png into this folder."),
+    plots: Path | None = typer.Option(
+        None, "--plots",
+        help="Write XX_top.png and XX_errors.png into this folder (and XX_quality.png for a refined run's "
+        "XX.quality.csv).",
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log what each stage does."),
 ) -> None:
     """Evaluate estimated trajectories against KITTI GT: window APE, whole-sequence APE/RPE, t_rel/r_rel."""

@@ -106,6 +106,64 @@ def plot_sequence(result: SequenceEvaluation, out_dir: str | Path, dpi: int = 12
     return [top, errors]
 
 
+def plot_quality(name: str, quality: dict[str, np.ndarray], out_dir: str | Path, *,
+                 ape_t_m: np.ndarray | None = None, dpi: int = 120) -> Path:
+    """Write ``{name}_quality.png``: a refined trajectory's per-scan quality along the drive
+    (``XX.quality.csv``'s columns, docs/prediction.md): fitness and the weakest direction's
+    eigenvalue, the scans whose step another guess than the network's carried, the weak scans and
+    those in closed loops shaded, and the per-scan APE beside them when given.
+
+    Args:
+        name: the sequence.
+        quality: the quality table's columns (``frame``, ``guess``, ``fitness``, ``weakest``,
+            ``weak``, ``loop``).
+        ape_t_m: ``(F,)`` the per-scan translation APE (m), one a row of ``quality``.
+    """
+    plt = pyplot()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = np.asarray(quality["frame"])
+    panels = 3 if ape_t_m is not None else 2
+    fig, axes = plt.subplots(panels, 1, figsize=(10, 2.4 * panels + 0.6), sharex=True)
+
+    def shade(ax, mask, color, label):
+        runs = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+        for k, (a, b) in enumerate(zip(runs[::2], runs[1::2], strict=True)):
+            ax.axvspan(frame[a] - 0.5, frame[b - 1] + 0.5, color=color, alpha=0.25, lw=0,
+                       label=label if k == 0 else None)
+
+    weak = np.asarray(quality["weak"]) == 1
+    loop = np.asarray(quality["loop"]) == 1
+    guess = np.asarray(quality["guess"]).astype(str)
+    other = ~np.isin(guess, ["network", "poses", "origin", "none"])
+    ax = axes[0]
+    ax.plot(frame, quality["fitness"], color="tab:blue", lw=1.0, label="fitness")
+    if other.any():
+        ax.plot(frame[other], np.asarray(quality["fitness"])[other], "o", color="tab:orange", ms=3,
+                label="step from another guess")
+    ax.set_ylabel("fitness")
+    ax.set_ylim(0, 1.05)
+    ax = axes[1]
+    ax.plot(frame, quality["weakest"], color="tab:purple", lw=1.0, label="weakest eigenvalue")
+    ax.set_ylabel("weakest (0 to 1/3)")
+    ax.set_ylim(0, 0.36)
+    if ape_t_m is not None:
+        axes[2].plot(frame, ape_t_m, color="tab:red", lw=1.0, label="APE anchored")
+        axes[2].set_ylabel("translation error (m)")
+    for ax in axes:
+        shade(ax, weak, "tab:red", f"weakly registered ({int(weak.sum())})")
+        shade(ax, loop, "tab:green", f"in a closed loop ({int(loop.sum())})")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("frame")
+    axes[0].set_title(f"sequence {name}: registration quality along the drive")
+    path = out_dir / f"{name}_quality.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_training(metrics_jsonl: str | Path, out_png: str | Path, dpi: int = 120) -> Path:
     """The learning curve of a run: training loss and validation window APE against the steps,
     with the two input-blind guesses (identity, mean motion) as reference lines.

@@ -173,7 +173,8 @@ def run_evaluate(
         window: scans per window (window protocol).
         num_windows: windows per sequence, spread evenly (fewer on short sequences).
         json_path: write the report there as JSON (atomically).
-        plots_dir: write ``XX_top.png`` and ``XX_errors.png`` there.
+        plots_dir: write ``XX_top.png`` and ``XX_errors.png`` there, and ``XX_quality.png``
+            where ``est_dir`` holds the sequence's ``XX.quality.csv`` (a refined run's).
         pose_format: the format to read where a folder holds a sequence in both (``auto``:
             KITTI; ``kitti`` or ``tum``).
 
@@ -219,10 +220,16 @@ def run_evaluate(
         report.sequences.append(res)
 
     if plots_dir is not None:
-        from hapose.eval.plots import plot_sequence
+        from hapose.eval.plots import plot_quality, plot_sequence
+        from hapose.trajectories import quality_file_name, read_quality
 
         for res in report.sequences:
             report.plot_paths += [str(p) for p in plot_sequence(res, plots_dir)]
+            quality_path = Path(est_dir) / quality_file_name(res.name)
+            if quality_path.is_file():  # a refined run's per-scan quality, plotted along the drive
+                quality = read_quality(quality_path)
+                ape = res.per_scan["ape_t_m"] if len(quality["frame"]) == res.num_scans else None
+                report.plot_paths.append(str(plot_quality(res.name, quality, plots_dir, ape_t_m=ape)))
     if json_path is not None:
         report.json_path = str(json_path)
         write_text_atomic(json_path, report_json(report))

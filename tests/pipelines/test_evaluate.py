@@ -66,6 +66,24 @@ def test_run_evaluate_writes_json_and_plots(dirs, tmp_path):
     ]
 
 
+def test_a_refined_runs_quality_is_plotted_along_the_drive(dirs, tmp_path):
+    pytest.importorskip("matplotlib")
+    from hapose.registration.quality import COLUMNS
+    from hapose.trajectories import write_quality
+
+    root, est = dirs
+    n = 60
+    quality = {c: np.zeros(n) for c in COLUMNS}
+    quality.update(frame=np.arange(n), guess=np.array(["origin"] + ["network"] * 50 + ["identity"] * 9, dtype=object),
+                   fitness=np.linspace(1.0, 0.4, n), weakest=np.linspace(0.3, 0.0, n),
+                   weak=(np.arange(n) > 50).astype(int), loop=(np.arange(n) < 10).astype(int))
+    write_quality(est / "00.quality.csv", quality)
+    report = run_evaluate(root, est, plots_dir=tmp_path / "plots")
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
+        "00_errors.png", "00_quality.png", "00_top.png", "05_errors.png", "05_top.png"]
+    assert str(tmp_path / "plots" / "00_quality.png") in report.plot_paths
+
+
 def test_bad_run_json_is_ignored(dirs):
     root, est = dirs
     (est / "run.json").write_text("{not json")
