@@ -5,7 +5,13 @@ Methods, side by side on the same scans in one run:
 * ``network``: the checkpoint alone (windows of W, stride W - 1, chained);
 * ``refine/identity``, ``refine/const-vel``, ``refine/network``: ``--refine icp``
   (:mod:`hapose.registration.refine`) seeded by the identity, by constant velocity (each step
-  from the previous refined one) and by the network: what the network's guess is worth;
+  from the previous refined one) and by the network, each from that one guess only
+  (``guesses=()``): what the network's guess is worth;
+* ``refine/robust``: ``--refine icp`` as it runs by default, the network's guess and, where it
+  registers poorly, the others (:mod:`hapose.registration.guesses`), loops closed;
+* ``refine/spoiled``: the same with the network's guess spoiled on every third window (each of
+  its steps moved 1-3 m and up to 0.05 rad, as the network is on an unseen highway): what the
+  other guesses save;
 * ``kiss-icp`` and ``multiway-0.5`` (Open3D multiway at voxel 0.5, serial), on the raw scans;
   ``multiway-0.05`` (the seed paper's voxel) on the real windows at stride 1.
 
@@ -37,7 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("network", "refine/identity", "refine/const-vel", "refine/network", "kiss-icp", "multiway-0.5")
+METHODS = ("network", "refine/identity", "refine/const-vel", "refine/network", "refine/robust", "refine/spoiled",
+           "kiss-icp", "multiway-0.5")
 
 
 def _prepare(args):
@@ -77,10 +84,11 @@ class Runner:
         poses = self.engine.network_trajectory(inputs.samples)
         return poses, time.perf_counter() - t
 
-    def refine(self, inputs, init_poses, init):
+    def refine(self, inputs, init_poses, init, robust: bool = False):
         from hapose.registration.refine import RefineConfig
 
-        res = self.engine.refine(inputs.registration_rows, init_poses, init=init, config=RefineConfig())
+        cfg = RefineConfig() if robust else RefineConfig(guesses=())
+        res = self.engine.refine(inputs.registration_rows, init_poses, init=init, config=cfg)
         return res.poses_velo, res.seconds, res.summary()
 
     @staticmethod
@@ -111,10 +119,32 @@ def _warm_up(run: Runner, real) -> dict[str, float]:
     net, out["network"] = run.network(inputs)
     out["refine"] = run.refine(inputs, net, "poses")[1]
     for m in ("kiss-icp", "multiway-0.5"):
-        out[m] = run.baseline(m, raw, idx, True)[1]
+        out[m] = run.baseline(m, raw, idx, True)[1]  # cheap on 10 scans: kept for the same warm-up
     print(f"warm-up on real {names[0]} ({time.perf_counter() - t:.1f} s), first calls: "
           + ", ".join(f"{m} {s:.3f} s" for m, s in out.items()), flush=True)
     return out
+
+
+def spoiled(poses: np.ndarray, window: int, seed: int) -> np.ndarray:
+    """``poses`` re-chained with every step of every third window of ``window`` scans (stride
+    ``window - 1``, the network's tiling) moved 1-3 m in a random horizontal direction and turned
+    up to 0.05 rad about z: a network as far off as on an unseen highway."""
+    from scipy.spatial.transform import Rotation
+
+    from hapose.geometry import inverse, make_se3
+
+    rng = np.random.default_rng(seed)
+    steps = [inverse(poses[k]) @ poses[k + 1] for k in range(len(poses) - 1)]
+    for k in range(len(steps)):
+        if (k // (window - 1)) % 3 == 0:
+            a = rng.uniform(0, 2 * np.pi)
+            d = rng.uniform(1.0, 3.0)
+            steps[k] = steps[k] @ make_se3(Rotation.from_euler("z", rng.uniform(-0.05, 0.05)).as_matrix(),
+                                           [d * np.cos(a), d * np.sin(a), 0.0])
+    out = [np.eye(4)]
+    for S in steps:
+        out.append(out[-1] @ S)
+    return np.stack(out)
 
 
 def _window_errors(est_velo, gt_velo, T_cam0_velo, window):
@@ -139,6 +169,8 @@ def main() -> None:
     ap.add_argument("--strides", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--paper-multiway", action=argparse.BooleanOptionalAction, default=True,
                     help="multiway at voxel 0.05 on the real windows at stride 1")
+    ap.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=True,
+                    help="kiss-icp and multiway beside hapose (--no-baselines: hapose's methods only)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -175,11 +207,15 @@ def main() -> None:
                 out = {"network": sec}
                 for m, start, init in (("refine/identity", np.tile(np.eye(4), (len(idx), 1, 1)), "poses"),
                                        ("refine/const-vel", None, "constant-velocity"),
-                                       ("refine/network", est["network"], "poses")):
-                    est[m], out[m], _ = run.refine(inputs, start, init)
-                out["refine/network"] += out["network"]  # the method's cost: the network, then ICP
+                                       ("refine/network", est["network"], "poses"),
+                                       ("refine/robust", est["network"], "poses"),
+                                       ("refine/spoiled", spoiled(est["network"], run.window, stride), "poses")):
+                    est[m], out[m], _ = run.refine(inputs, start, init, robust=m in ("refine/robust", "refine/spoiled"))
+                for m in ("refine/network", "refine/robust", "refine/spoiled"):
+                    out[m] += out["network"]  # the method's cost: the network, then ICP
                 methods = ["kiss-icp", "multiway-0.5"] + (
                     ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
+                methods = methods if args.baselines else []
                 for m in methods:
                     est[m], out[m] = run.baseline(m, raws[name], idx, key == "real")
                 for m in est:
@@ -212,13 +248,16 @@ def main() -> None:
         inputs = run.read(seq, long_store.channels, idx)
         net, t_net = run.network(inputs)
         ref, t_ref, summ = run.refine(inputs, net, "poses")
+        rob, t_rob, summ_rob = run.refine(inputs, net, "poses", robust=True)
         kiss, t_kiss = run.baseline("kiss-icp", raw, idx, False)
-        methods = (("network", net, t_net), ("refine/network", ref, t_net + t_ref), ("kiss-icp", kiss, t_kiss))
+        methods = (("network", net, t_net), ("refine/network", ref, t_net + t_ref),
+                   ("refine/robust", rob, t_net + t_rob), ("kiss-icp", kiss, t_kiss))
         for m, est, sec in methods:
             seg = kitti_segment_errors(velo_to_kitti_camera(est, seq.T_cam0_velo), gt)
             drift.append({"method": m, "scans": len(idx), "t_rel_percent": seg.t_rel_percent,
                           "r_rel_deg_per_100m": seg.r_rel_deg_per_100m, "seconds_per_window": sec / tiles})
         drift.append({"method": "refine/network pairs", **summ})
+        drift.append({"method": "refine/robust pairs", **summ_rob})
 
     print(f"\nrefinement benchmark, checkpoint {args.checkpoint or 'bundled'}")
     print("| data | stride | method | windows | APE t (m) | APE r (rad) | worst t (m) | straight, r > identity's "
