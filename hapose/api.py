@@ -40,7 +40,7 @@ class PoseEstimator:
         source: what the model was read from (``bundled:hapose-cpu-v1.pt`` or a path).
     """
 
-    def __init__(self, checkpoint: Checkpoint, *, device: str = "auto", refine: bool = False,
+    def __init__(self, checkpoint: Checkpoint, *, device: str = "auto", refine: bool = False, loops: bool = True,
                  window: int | None = None, stride: int | None = None, batch_size: int = 16, stitch: str = "chain",
                  passes: int = 1):
         from hapose.pipelines.predict import InferenceEngine, predict_config
@@ -55,7 +55,8 @@ class PoseEstimator:
         self.preprocess_config = PreprocessConfig.model_validate(checkpoint.preprocess_config)
         options = dict(window=window, stride=stride, batch_size=batch_size, device=device, stitch=stitch,
                        passes=passes)
-        self._engine = InferenceEngine(checkpoint, predict_config(options, refine="icp" if refine else "none"))
+        self._engine = InferenceEngine(checkpoint, predict_config(
+            options, refine="icp" if refine else "none", loops=("on" if loops else "off") if refine else None))
         self.predict_config = self._engine.config
 
     @classmethod
@@ -65,7 +66,8 @@ class PoseEstimator:
         Args:
             checkpoint: a checkpoint path; None for the bundled model.
             **options: ``device`` (``auto``, ``cpu``, ``cuda``), ``refine`` (True: ICP and a pose
-                graph from the network's poses, as ``--refine icp``), ``window``, ``stride``,
+                graph from the network's poses, as ``--refine icp``), ``loops`` (with ``refine``:
+                close the scans' loops, default True, as ``--loops``), ``window``, ``stride``,
                 ``batch_size``, ``stitch``, ``passes`` (as ``hapose predict``'s options).
 
         Raises:

@@ -84,6 +84,13 @@ def test_refined_estimate_equals_hapose_predict_refine_icp(drive, tmp_path):
     np.testing.assert_allclose(poses, _predict_cli(sub, tmp_path, "--refine", "icp"), atol=1e-6)
     # refinement brings it close to GT
     assert np.abs(poses[:, :3, 3] - seq.poses_velo[:12, :3, 3]).max() < 0.2
+    # loops are closed by default, as the command line's; loops=False is --loops off
+    est = PoseEstimator.from_pretrained(device="cpu", refine=True)
+    assert est.predict_config.refine.loops.enabled
+    off = PoseEstimator.from_pretrained(device="cpu", refine=True, loops=False)
+    assert not off.predict_config.refine.loops.enabled
+    np.testing.assert_allclose(off.estimate(scans), _predict_cli(sub, tmp_path / "off", "--refine", "icp",
+                                                                 "--loops", "off"), atol=1e-6)
 
 
 def test_estimate_refuses_what_is_not_a_list_of_scans(estimator):
