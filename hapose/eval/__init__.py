@@ -1,5 +1,6 @@
 """Trajectory evaluation: window APE (the seed paper's protocol), whole-sequence APE / RPE, the
-KITTI devkit's t_rel / r_rel, reports and plots. Pure numpy; no torch, no pipelines."""
+KITTI devkit's t_rel / r_rel, loops from GT poses, reports and plots. Pure numpy (and scipy's k-d tree);
+no torch, no pipelines."""
 
 from hapose.eval.align import align_origin, align_umeyama, umeyama_alignment
 from hapose.eval.evaluation import (
@@ -13,6 +14,7 @@ from hapose.eval.evaluation import (
     evaluate_sequence,
     evaluate_windows,
 )
+from hapose.eval.loops import LoopScores, gt_loops, loop_precision_recall, loop_segments
 from hapose.eval.metrics import (
     KITTI_SEGMENT_LENGTHS,
     ErrorStats,
@@ -32,6 +34,7 @@ __all__ = [
     "ErrorStats",
     "EvaluationReport",
     "KittiRelativeErrors",
+    "LoopScores",
     "PoseErrorStats",
     "SegmentErrors",
     "SequenceEvaluation",
@@ -43,7 +46,10 @@ __all__ = [
     "evaluate_sequence",
     "evaluate_windows",
     "evenly_spaced_windows",
+    "gt_loops",
     "kitti_segment_errors",
+    "loop_precision_recall",
+    "loop_segments",
     "rotation_angle",
     "rpe_errors",
     "trajectory_distances",
