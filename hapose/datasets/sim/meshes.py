@@ -6,6 +6,7 @@ casting keeps centimetres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,7 +111,7 @@ def instances_mesh(inst: dict[str, np.ndarray], origin: np.ndarray) -> Mesh:
 
 
 def ground_mesh(
-    grid: StreetGrid, terrain: Terrain, bbox: BBox, origin: np.ndarray, *, spacing: float = 4.0
+    grid: StreetGrid, terrain: Terrain, bbox: BBox, origin: np.ndarray, *, spacing: float = 4.0, aligned: bool = False
 ) -> Mesh:
     """Road, kerbs, sidewalks and the ground between, as a height field over ``bbox``.
 
@@ -122,12 +123,17 @@ def ground_mesh(
         bbox: ``(xmin, xmax, ymin, ymax)`` world metres.
         origin: ``(3,)`` world position of the mesh frame's origin.
         spacing: grid line spacing (m) away from the streets' edges.
+        aligned: lay those lines at whole multiples of ``spacing`` (world frame), not from
+            ``bbox``'s corner, so that two stretches over one place get the same triangles (the
+            height field is linear between lines: up to ~3 mm off the terrain, differently for
+            lines laid differently).
     """
     kerb_h, eps = 0.15, 0.02
     xmin, xmax, ymin, ymax = bbox
 
     def lines(lo, hi, centres, half, side):
-        base = np.arange(lo, hi + spacing, spacing)
+        start = math.floor(lo / spacing) * spacing if aligned else lo
+        base = np.arange(start, hi + spacing, spacing)
         sel = (centres + half + side >= lo - 1) & (centres - half - side <= hi + 1)
         c, h, w = centres[sel], half[sel], side[sel]
         extra = np.concatenate([c - h, c + h, c - h - eps, c + h + eps, c - h - w, c + h + w])
@@ -188,20 +194,24 @@ def scene_mesh(
     seed_seq: np.random.SeedSequence,
     *,
     cache: dict[tuple[int, int], dict[str, np.ndarray]] | None = None,
+    aligned_ground: bool = False,
 ) -> Mesh:
     """Ground plus every block object over ``bbox`` (world ``xmin, xmax, ymin, ymax``), one mesh.
 
-    The mesh's origin is the centre of ``bbox`` on the ground, rounded to whole metres.
+    The mesh's origin is the centre of ``bbox`` on the ground, rounded to whole metres. A block's
+    objects are the same whichever stretch builds it (its own seed, and ``cache``); the ground is
+    too where ``aligned_ground`` (see :func:`ground_mesh`).
 
     Args:
         seed_seq: the sequence's root (see :func:`populate_blocks`).
         cache: block ``(i, j)`` -> its instance arrays, shared between stretches of one drive.
+        aligned_ground: ``aligned`` of :func:`ground_mesh`.
     """
     cache = {} if cache is None else cache
     xmin, xmax, ymin, ymax = bbox
     origin = np.array([round(0.5 * (xmin + xmax)), round(0.5 * (ymin + ymax)), 0.0])
     origin[2] = round(float(terrain.height(origin[0], origin[1])))
-    parts = [ground_mesh(grid, terrain, bbox, origin)]
+    parts = [ground_mesh(grid, terrain, bbox, origin, aligned=aligned_ground)]
     for blk in _blocks_in(grid, bbox):
         if blk not in cache:
             cache[blk] = populate_blocks(grid, terrain, [blk], seed_seq).arrays()

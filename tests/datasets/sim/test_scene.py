@@ -27,3 +27,21 @@ def test_span_keeps_the_bounds_it_is_given():
     s = Span.around(2.5, 0.25)
     assert (s.lo, s.hi) == (2.5 - 0.25, 2.5 + 0.25)
     assert s.mid == 0.5 * (s.lo + s.hi) and s.length == s.hi - s.lo
+
+
+def test_a_block_is_the_same_whichever_stretch_builds_it():
+    """A street driven twice sees the same objects: a block's come from its own seed, not from the
+    blocks built with it or before it."""
+    ss = sim.sequence_seed(0, "00")
+    grid = sim.make_street_grid(np.random.default_rng(1), 400.0)
+    terrain = sim.make_terrain(np.random.default_rng(2))
+    i0, j0 = grid.origin
+    alone = sim.populate_blocks(grid, terrain, [(i0, j0)], ss).arrays()
+    n = len(alone["kind"])
+    assert n > 50
+    for others in ([(i0 - 1, j0), (i0, j0)], [(i0, j0), (i0 + 1, j0 - 1)]):
+        together = sim.populate_blocks(grid, terrain, others, ss).arrays()
+        at = others.index((i0, j0))
+        start = 0 if at == 0 else len(sim.populate_blocks(grid, terrain, others[:at], ss).kind)
+        for key, value in alone.items():
+            np.testing.assert_array_equal(together[key][start : start + n], value)
