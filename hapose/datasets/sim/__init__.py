@@ -7,7 +7,8 @@ hapose's reader, pykitti, KISS-ICP and evo read it as if it were KITTI::
     ROOT/sequences/XX/calib.txt             P0-P3 and Tr (= T_cam0_velo), 12 numbers each
     ROOT/sequences/XX/times.txt             one timestamp (s) a scan, 10 Hz
     ROOT/poses/XX.txt                       GT T_cam0_0_cam0_i = Tr @ T_velo_0_velo_i @ inv(Tr)
-    ROOT/simulate/XX.json                   the arguments and model the sequence was made with
+    ROOT/simulate/XX.json                   the arguments and model the sequence was made with (and
+                                            the scans of its revisits, with --revisits)
 
 The parts are small pure functions, one module each, composed by :func:`simulate_drive`
 (:mod:`.drive`):
@@ -18,6 +19,8 @@ The parts are small pure functions, one module each, composed by :func:`simulate
 * :mod:`.route`: :func:`simulate_trajectory`, a right-hand-traffic route along the streets,
   turning at junctions, with a speed profile of 0-15 m/s (accelerations, braking, stops at some
   junctions, slow turns) and the pitch/roll that slopes, braking and cornering give a car.
+* :mod:`.revisits`: :class:`~.revisits.Navigator`, the turns of a route that comes back over
+  streets it drove (``revisits=`` of :func:`simulate_drive`), and :class:`Revisit`, where it did.
 * :mod:`.scene` / :mod:`.meshes`: :func:`populate_blocks` / :func:`scene_mesh`, what stands along
   the streets, as triangle meshes: facades with windows, doors and balconies at 3-15 m from the
   kerb, parked cars, poles, signs, trees, bushes, walls, fences and hedges. Only the blocks within
@@ -39,6 +42,7 @@ faces a ray reports).
 """
 
 from hapose.datasets.sim.drive import (
+    REVISIT_GRID_REACH,
     SIM_VERSION,
     SimulatedSequence,
     check_simulate_args,
@@ -50,6 +54,7 @@ from hapose.datasets.sim.drive import (
 from hapose.datasets.sim.export import BAG_KINDS, CLOUD_SUFFIXES, write_bag, write_cloud_folder
 from hapose.datasets.sim.kitti_files import T_CAM0_VELO, write_calib, write_poses, write_times
 from hapose.datasets.sim.meshes import Mesh, ground_mesh, instances_mesh, plan_chunks, scene_mesh
+from hapose.datasets.sim.revisits import MIN_REVISIT_GAP_SCANS, MIN_REVISIT_LENGTH, Revisit
 from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, SENSOR_HEIGHT, Trajectory, simulate_trajectory
 from hapose.datasets.sim.scene import BOX, CYLINDER, SPHERE, Instances, populate_blocks
 from hapose.datasets.sim.sensor import BeamModel, Raycaster, ScanSetup, cast_scan
@@ -65,6 +70,9 @@ __all__ = [
     "CLASS_NAMES",
     "CYLINDER",
     "MAX_SPEED",
+    "MIN_REVISIT_GAP_SCANS",
+    "MIN_REVISIT_LENGTH",
+    "REVISIT_GRID_REACH",
     "SCAN_PERIOD",
     "SENSOR_HEIGHT",
     "SIM_VERSION",
@@ -74,6 +82,7 @@ __all__ = [
     "Instances",
     "Mesh",
     "Raycaster",
+    "Revisit",
     "ScanSetup",
     "SimulatedSequence",
     "StreetGrid",

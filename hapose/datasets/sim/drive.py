@@ -22,6 +22,7 @@ import numpy as np
 from hapose.datasets.kitti import parse_sequences
 from hapose.datasets.sim.kitti_files import write_calib, write_poses, write_times
 from hapose.datasets.sim.meshes import plan_chunks, scene_mesh
+from hapose.datasets.sim.revisits import MIN_REVISIT_GAP_SCANS
 from hapose.datasets.sim.route import MAX_SPEED, SCAN_PERIOD, Trajectory, simulate_trajectory
 from hapose.datasets.sim.sensor import BeamModel, Raycaster, ScanSetup, cast_scan
 from hapose.datasets.sim.streets import StreetGrid, Terrain, make_street_grid, make_terrain
@@ -30,6 +31,8 @@ from hapose.errors import ConfigError
 logger = logging.getLogger(__name__)
 
 SIM_VERSION = 1  # bump when the same arguments no longer give the same bytes
+#: Half the side (m) of the city of a drive with revisits: one size for any number of scans.
+REVISIT_GRID_REACH = 4000.0
 # The generator every simulate/XX.json has named since the first version; it stays (the module
 # moved to hapose.datasets.sim) so that the same arguments keep giving the same bytes.
 _GENERATOR = "hapose.datasets.simulate"
@@ -78,29 +81,51 @@ def _child(ss: np.random.SeedSequence, *key: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=ss.spawn_key + key))
 
 
-def sequence_trajectory(seed: int, name: str, num_frames: int) -> tuple[StreetGrid, Terrain, Trajectory]:
-    """The street grid, ground and ego drive of sequence ``name`` (cheap: no meshes, no rays)."""
+def sequence_trajectory(
+    seed: int, name: str, num_frames: int, *, revisits: int = 0
+) -> tuple[StreetGrid, Terrain, Trajectory]:
+    """The street grid, ground and ego drive of sequence ``name`` (cheap: no meshes, no rays).
+
+    A drive with ``revisits`` gets a city of the same size (``REVISIT_GRID_REACH``) whatever its
+    length, so that its first scans do not depend on how many are asked for; ``traj.revisits``
+    holds the revisits that end within ``num_frames`` and ``traj.revisit_frames`` the scans
+    that hold them all (see :func:`check_simulate_args`).
+    """
     ss = sequence_seed(seed, name)
-    reach = MAX_SPEED * SCAN_PERIOD * num_frames + 400.0
+    reach = REVISIT_GRID_REACH if revisits else MAX_SPEED * SCAN_PERIOD * num_frames + 400.0
     grid = make_street_grid(_child(ss, 0), reach)
     terrain = make_terrain(_child(ss, 1))
-    traj = simulate_trajectory(grid, terrain, _child(ss, 2), num_frames=num_frames)
+    traj = simulate_trajectory(grid, terrain, _child(ss, 2), num_frames=num_frames, revisits=revisits)
     return grid, terrain, traj
 
 
-def check_simulate_args(out_root: Path, names: list[str], *, num_frames: int, seed: int, overwrite: bool) -> None:
+def _is_count(value: object, least: int) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and bool(value >= least)
+
+
+def check_simulate_args(
+    out_root: Path, names: list[str], *, num_frames: int, seed: int, overwrite: bool, revisits: int = 0
+) -> None:
     """Refuse bad arguments before any work starts.
 
+    With ``revisits``, each sequence's route is planned (cheap: no meshes, no rays) to learn how
+    many scans its revisits need.
+
     Raises:
-        ConfigError: ``num_frames < 1``, a negative seed, an ``out_root`` that is not a folder, or
-            a sequence that exists already (without ``overwrite``).
+        ConfigError: ``num_frames < 1``, a negative seed or number of revisits, an ``out_root``
+            that is not a folder, a sequence that exists already (without ``overwrite``), or
+            fewer frames than a sequence's revisits need.
     """
-    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < 1:
+    if not _is_count(num_frames, 1):
         raise ConfigError(
             f"frames = {num_frames}: a drive needs at least one scan; ask for a positive number of scans (--frames)"
         )
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+    if not _is_count(seed, 0):
         raise ConfigError(f"seed = {seed}: seeds are non-negative integers; give one such as 0 (--seed)")
+    if not _is_count(revisits, 0):
+        raise ConfigError(
+            f"revisits = {revisits}: the number of revisits is a non-negative integer; give 0 for none (--revisits)"
+        )
     if out_root.exists() and not out_root.is_dir():
         raise ConfigError(f"{out_root} is a file; OUT_ROOT must be a folder to hold sequences/ and poses/")
     if not names:
@@ -111,6 +136,19 @@ def check_simulate_args(out_root: Path, names: list[str], *, num_frames: int, se
             raise ConfigError(
                 f"{seq_dir} exists already; choose another OUT_ROOT or sequence, or pass --overwrite to replace it"
             )
+    if revisits:
+        needed = {n: sequence_trajectory(seed, n, num_frames, revisits=revisits)[2].revisit_frames for n in names}
+        worst = max(needed, key=lambda n: needed[n])
+        if needed[worst] > num_frames:
+            raise ConfigError(_too_few_frames(revisits, needed[worst], worst, seed, num_frames))
+
+
+def _too_few_frames(revisits: int, needed: int, name: str, seed: int, num_frames: int) -> str:
+    return (
+        f"--revisits {revisits} needs at least {needed} frames for sequence {name} with seed {seed}, "
+        f"not {num_frames}: each revisit comes {MIN_REVISIT_GAP_SCANS} or more scans after the first pass "
+        f"over its street; ask for --frames {needed} or more, or fewer revisits"
+    )
 
 
 def simulate_sequence(
@@ -122,15 +160,19 @@ def simulate_sequence(
     beams: BeamModel | None = None,
     overwrite: bool = False,
     on_scan: Callable[[int], None] | None = None,
+    revisits: int = 0,
 ) -> SimulatedSequence:
-    """Simulate and write one sequence (see :func:`simulate_drive`; arguments are not checked here)."""
+    """Simulate and write one sequence (see :func:`simulate_drive`; arguments are not checked here,
+    but for frames too few for ``revisits``: a ``ConfigError`` before anything is written)."""
     import open3d as o3d
 
     beams = beams or BeamModel()
     out_root = Path(out_root)
     t0 = time.perf_counter()
     ss = sequence_seed(seed, name)
-    grid, terrain, traj = sequence_trajectory(seed, name, num_frames)
+    grid, terrain, traj = sequence_trajectory(seed, name, num_frames, revisits=revisits)
+    if traj.revisit_frames > num_frames:
+        raise ConfigError(_too_few_frames(revisits, traj.revisit_frames, name, seed, num_frames))
     poses_velo = traj.poses_velo
 
     seq_root = out_root / "sequences"
@@ -153,7 +195,9 @@ def simulate_sequence(
         for start, stop in plan_chunks(positions):
             t1 = time.perf_counter()
             lo, hi = positions[start:stop, :2].min(0) - margin, positions[start:stop, :2].max(0) + margin
-            mesh = scene_mesh(grid, terrain, (lo[0], hi[0], lo[1], hi[1]), ss, cache=cache)
+            # A drive with revisits sees a place from two stretches: the same ground triangles for both.
+            bbox = (lo[0], hi[0], lo[1], hi[1])
+            mesh = scene_mesh(grid, terrain, bbox, ss, cache=cache, aligned_ground=bool(revisits))
             setup = ScanSetup(Raycaster(mesh), beams, rays)
             ntri += mesh.triangles.shape[0]
             t2 = time.perf_counter()
@@ -183,6 +227,8 @@ def simulate_sequence(
         "length_m": round(traj.length, 3),
         "mean_points": float(np.round(counts.mean(), 1)),
     }
+    if revisits:  # absent for none, as before revisits were made: the same arguments, the same bytes
+        info["revisits"] = [r.to_dict() for r in traj.revisits]
     (info_dir / f"{name}.json").write_text(json.dumps(info, indent=2) + "\n")
     tmp_poses = out_root / "poses" / f".{name}.txt.partial"
     write_poses(tmp_poses, poses_velo)
@@ -213,6 +259,7 @@ def simulate_drive(
     beams: BeamModel | None = None,
     overwrite: bool = False,
     progress: bool | Callable[[int], None] = True,
+    revisits: int = 0,
 ) -> list[SimulatedSequence]:
     """Simulate KITTI-format drives under ``out_root``.
 
@@ -227,6 +274,10 @@ def simulate_drive(
         beams: the LiDAR model; the default is the HDL-64E of :class:`BeamModel`.
         overwrite: replace sequences that exist already instead of refusing.
         progress: show a tqdm bar (``True``), nothing (``False``), or call this with each scan count.
+        revisits: how many times each route comes back over a stretch of street it drove (at least
+            ``MIN_REVISIT_LENGTH`` m, ``MIN_REVISIT_GAP_SCANS`` scans or more after the first pass,
+            the same and the opposite direction by turns); recorded in ``simulate/XX.json``. A
+            drive with revisits has another city and route than the same seed without.
 
     Returns:
         One :class:`SimulatedSequence` a sequence, in the order asked.
@@ -238,7 +289,7 @@ def simulate_drive(
     out_root = Path(out_root).expanduser()
     # an empty selection parses to None, which the check below refuses as it refuses []
     names = (parse_sequences(sequences) if isinstance(sequences, str) else [f"{int(n):02d}" for n in sequences]) or []
-    check_simulate_args(out_root, names, num_frames=num_frames, seed=seed, overwrite=overwrite)
+    check_simulate_args(out_root, names, num_frames=num_frames, seed=seed, overwrite=overwrite, revisits=revisits)
     out_root.mkdir(parents=True, exist_ok=True)
 
     bar = None
@@ -256,7 +307,14 @@ def simulate_drive(
         for name in names:
             results.append(
                 simulate_sequence(
-                    out_root, name, num_frames=num_frames, seed=seed, beams=beams, overwrite=overwrite, on_scan=on_scan
+                    out_root,
+                    name,
+                    num_frames=num_frames,
+                    seed=seed,
+                    beams=beams,
+                    overwrite=overwrite,
+                    on_scan=on_scan,
+                    revisits=revisits,
                 )
             )
             logger.info("sequence %s: %d scans, %.0f m", name, num_frames, results[-1].length_m)

@@ -7,6 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Unit steps of the four headings a car drives on the grid, E, N, W, S (heading ``k + 1`` is a
+#: left turn from heading ``k``): heading ``k`` takes junction ``(i, j)`` to ``(i, j) + HEADINGS[k]``.
+HEADINGS: tuple[tuple[int, int], ...] = ((1, 0), (0, 1), (-1, 0), (0, -1))
+
 
 @dataclass(frozen=True)
 class StreetGrid:

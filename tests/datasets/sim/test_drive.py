@@ -173,6 +173,13 @@ def test_rejects_bad_arguments_before_writing(tmp_path):
         sim.simulate_drive(tmp_path / "a", "00", 0, progress=False)
     with pytest.raises(ConfigError, match="seeds are non-negative integers"):
         sim.simulate_drive(tmp_path / "a", "00", 3, seed=-2, progress=False)
+    with pytest.raises(ConfigError, match="the number of revisits is a non-negative integer"):
+        sim.simulate_drive(tmp_path / "a", "00", 3, progress=False, revisits=-1)
+    too_few = "--revisits 1 needs at least 664 frames for sequence 00 with seed 39, not 600"
+    with pytest.raises(ConfigError, match=too_few):
+        sim.simulate_drive(tmp_path / "a", "00", 600, seed=39, progress=False, revisits=1)
+    with pytest.raises(ConfigError, match=too_few):
+        sim.simulate_sequence(tmp_path / "a", "00", num_frames=600, seed=39, revisits=1)  # unchecked, but not this
     assert not (tmp_path / "a").exists()
 
 

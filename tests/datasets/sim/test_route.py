@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hapose.datasets import sim
 from hapose.geometry import is_rigid
@@ -37,3 +38,21 @@ def test_seeds_and_sequences_give_different_drives():
     np.testing.assert_array_equal(a.T_world_velo, a2.T_world_velo)
     assert not np.allclose(a.poses_velo[-1], b.poses_velo[-1], atol=1.0)
     assert not np.allclose(a.poses_velo[-1], c.poses_velo[-1], atol=1.0)
+
+
+# (seed, sequence, frames): metres driven, the last LiDAR position (world), the sum of the speeds
+BEFORE_REVISITS = [
+    ((0, "00", 300), 323.7644977853497, (268.71432907787795, -39.85257034315595, 1.3506156258176099), 3247.64076370378),
+    ((7, "03", 2000), 1493.322071208012, (-359.3323800504396, -250.9593206473617, -0.69787589574865), 14936.9766188993),
+    ((28, "00", 30), 22.84207258935688, (11.222443957029133, -17.373165143741765, 1.594632876514701), 236.189066993745),
+]
+
+
+@pytest.mark.parametrize("args, length, last, speed_sum", BEFORE_REVISITS)
+def test_a_drive_without_revisits_is_the_drive_it_always_was(args, length, last, speed_sum):
+    """The figures the simulator gave before revisits existed (``revisits=0`` draws as it did)."""
+    _, _, traj = sim.sequence_trajectory(*args)
+    assert traj.length == pytest.approx(length, rel=1e-12)
+    np.testing.assert_allclose(traj.T_world_velo[-1, :3, 3], last, rtol=1e-12)
+    assert traj.speed.sum() == pytest.approx(speed_sum, rel=1e-12)
+    assert traj.revisits == () and traj.revisit_frames == 0
