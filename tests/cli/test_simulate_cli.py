@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import hashlib
+import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from hapose.cli.app import app
+from hapose.datasets.sim import BeamModel
 
 runner = CliRunner()
 
@@ -74,6 +77,22 @@ def test_progress_bar_counts_scans(tmp_path):
             "of KITTI sequence numbers such as 00,07 or 00-10",
         ),
         ((("--sequences", " ")), "error: no sequence given; name sequences such as 00,01 or 00-03"),
+        (
+            ("--revisits", "-1"),
+            "error: revisits = -1: the number of revisits is a non-negative integer; give 0 for none (--revisits)",
+        ),
+        (
+            ("--frames", "1000", "--seed", "39", "--revisits", "2"),
+            "error: --revisits 2 needs at least 1054 frames for sequence 00 with seed 39, not 1000: each revisit "
+            "comes 300 or more scans after the first pass over its street; ask for --frames 1054 or more, or "
+            "fewer revisits",
+        ),
+        (
+            ("--sequences", "00,01", "--frames", "1054", "--seed", "39", "--revisits", "2"),
+            "error: --revisits 2 needs at least 1334 frames for sequence 01 with seed 39, not 1054: each revisit "
+            "comes 300 or more scans after the first pass over its street; ask for --frames 1334 or more, or "
+            "fewer revisits",
+        ),
     ],
 )
 def test_bad_options_are_one_line_and_exit_2(tmp_path, args, line):
@@ -107,3 +126,28 @@ def test_existing_sequence_needs_overwrite(tmp_path):
     assert r.exit_code == 0, r.output
     assert len(list((root / "sequences" / "00" / "velodyne").glob("*.bin"))) == 3
     assert len((root / "poses" / "00.txt").read_text().splitlines()) == 3
+
+
+def test_revisits_are_driven_and_recorded(tmp_path, monkeypatch):
+    """``--revisits 1`` on seed 39 (one revisit in 664 scans): the drive comes back, the record says
+    where, and the GT poses written hold the loop there. A 3-beam, 60-step LiDAR keeps it quick."""
+    from hapose.datasets.kitti import open_kitti
+    from hapose.datasets.sim import drive
+    from hapose.eval.loops import gt_loops
+
+    monkeypatch.setattr(drive, "BeamModel", lambda: BeamModel(elevations_deg=(0.0, -10.0, -20.0), num_azimuth=60))
+    root = tmp_path / "k"
+    r = invoke("simulate", root, "--frames", 664, "--seed", 39, "--revisits", 1, "--quiet")
+    assert r.exit_code == 0, r.output
+    record = json.loads((root / "simulate" / "00.json").read_text())
+    (rev,) = record["revisits"]
+    assert rev["direction"] == "same" and rev["scans"][1] == 663 and rev["length_m"] >= 100.0
+    (a, b), (c, d) = rev["scans"], rev["first_pass_scans"]
+    assert a - (d - 1) >= 300
+    assert r.stdout.splitlines()[1] == (
+        f"  revisit (same direction, {rev['length_m']:.0f} m): scans {a}-{b - 1}, first pass {c}-{d - 1}"
+    )
+    (seq,) = open_kitti(root, "00")
+    pairs = gt_loops(seq.poses_velo)
+    back = pairs[(pairs[:, 1] >= a) & (pairs[:, 1] < b) & (pairs[:, 0] >= c) & (pairs[:, 0] < d)]
+    assert np.unique(back[:, 1]).size >= 0.8 * (b - a)
