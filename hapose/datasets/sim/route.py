@@ -265,17 +265,28 @@ def _speed_caps(path: _Path, rng: np.random.Generator) -> np.ndarray:
     return cap
 
 
-def _junction_stops(route: _Route, path: _Path) -> list[tuple[float, float]]:
-    """``[(s_stop, dwell), ...]`` sorted: where (m along the path) the car stops, and for how long (s)."""
+def _junction_stops(
+    route: _Route, path: _Path, passage_s: Callable[[int], float] | None = None
+) -> list[tuple[float, float]]:
+    """``[(s_stop, dwell), ...]`` sorted: where (m along the path) the car stops, and for how long (s).
+
+    Before a junction it goes straight through, the stop is placed from the path's point nearest
+    the junction's centre, wherever along the path that is; given ``passage_s`` (:func:`_passage_s`),
+    from this passage's own point. A route that passes a junction twice needs the latter (the
+    former can stop the car at the other passage); routes without revisits keep the former, so
+    that they stay the drives they were.
+    """
     stops = []
     s_corner = {c: a for c, (a, _) in path.arcs.items()}
-    for jn in route.junctions:
+    for p, jn in enumerate(route.junctions):
         if not jn.stop:
             continue
         if jn.turn:
             if jn.corner is None:  # a junction turned at always has its corner (_plan_route)
                 raise KeyError(None)
             s_stop = s_corner[jn.corner] - 2.0
+        elif passage_s is not None:
+            s_stop = passage_s(p) - jn.cross_half - 2.0
         else:
             d = np.linalg.norm(path.xy - jn.centre, axis=1)
             s_stop = path.s[int(np.argmin(d))] - jn.cross_half - 2.0
@@ -432,7 +443,7 @@ def _revisit_route(
     route = _plan_route(grid, route_rng, 0.0, navigator=navigator)
     path = _sample_path(route.corners, route.radii, _PATH_STEP)
     cap = _speed_caps(path, cap_rng)
-    return route, path, cap, _junction_stops(route, path), navigator.plans
+    return route, path, cap, _junction_stops(route, path, _passage_s(route, path)), navigator.plans
 
 
 def _longer_drive(

@@ -55,15 +55,20 @@ def test_two_revisits_come_back_once_the_same_way_and_once_the_other(drive):
             assert np.degrees(np.median(turn)) > 175.0 and 2.9 < off < 4.5, (np.median(turn), off)
 
 
-def test_a_longer_drive_begins_as_a_shorter_one_and_the_frames_needed_are_exact(drive):
+@pytest.mark.parametrize("seed, revisits", [(SEED, 2), (11, 1)])
+def test_a_longer_drive_begins_as_a_shorter_one_and_the_frames_needed_are_exact(seed, revisits):
     """Its first scans do not depend on how many are asked for, so the scans the revisits need
-    are the same number whatever the drive's length: one scan fewer holds one revisit less."""
-    short = sim.sequence_trajectory(SEED, "00", NEEDED - 1, revisits=2)[2]
-    just = sim.sequence_trajectory(SEED, "00", NEEDED, revisits=2)[2]
-    assert short.revisit_frames == just.revisit_frames == NEEDED
-    assert short.revisits == drive.revisits[:1] and just.revisits == drive.revisits
-    np.testing.assert_array_equal(just.T_world_velo, drive.T_world_velo[:NEEDED])
-    np.testing.assert_array_equal(short.T_world_velo, drive.T_world_velo[: NEEDED - 1])
+    are the same number whatever the drive's length: one scan fewer holds one revisit fewer.
+    (Seed 11 passes a junction it stops at twice: the stop belongs to one passage.)"""
+    n = sim.sequence_trajectory(seed, "00", 100, revisits=revisits)[2].revisit_frames
+    long = sim.sequence_trajectory(seed, "00", n + 400, revisits=revisits)[2]
+    short = sim.sequence_trajectory(seed, "00", n - 1, revisits=revisits)[2]
+    just = sim.sequence_trajectory(seed, "00", n, revisits=revisits)[2]
+    assert short.revisit_frames == just.revisit_frames == long.revisit_frames == n
+    assert len(long.revisits) == revisits
+    assert short.revisits == long.revisits[:-1] and just.revisits == long.revisits
+    np.testing.assert_array_equal(just.T_world_velo, long.T_world_velo[:n])
+    np.testing.assert_array_equal(short.T_world_velo, long.T_world_velo[: n - 1])
 
 
 def test_revisits_come_from_their_own_streams():
