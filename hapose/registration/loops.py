@@ -310,7 +310,6 @@ def close_loops(
     out = LoopClosure(np.asarray(poses, dtype=np.float64).copy())
     tried: list[tuple[int, int]] = []
     accepted: list[LoopResult] = []
-    maps: dict[int, Any] = {}
 
     def reject(reason: str, n: int = 1) -> None:
         out.rejected[reason] = out.rejected.get(reason, 0) + n
@@ -323,15 +322,12 @@ def close_loops(
         out.candidates += len(cands)
         tried.extend(cands)
         s = path_lengths(out.poses)
-        maps.clear()  # the poses moved: maps of the last round are stale
-        ends = sorted({k for ij in cands for k in ij})
-        built = pool.map(lambda c: local_map(load_rows, out.poses, c, config), ends) if pool is not None else \
-            (local_map(load_rows, out.poses, c, config) for c in ends)
-        maps.update(zip(ends, built, strict=True))
 
         def verify(ij: tuple[int, int], s: np.ndarray = s, poses: np.ndarray = out.poses) -> LoopResult:
+            # each candidate's two maps built for it and dropped after: memory stays that of a few maps
             i, j = ij
-            return verify_loop(i, j, maps[i], maps[j], inverse(poses[i]) @ poses[j], s[j] - s[i], config)
+            return verify_loop(i, j, local_map(load_rows, poses, i, config), local_map(load_rows, poses, j, config),
+                               inverse(poses[i]) @ poses[j], s[j] - s[i], config)
 
         results = list(pool.map(verify, cands)) if pool is not None else [verify(ij) for ij in cands]
         for r in results:
