@@ -15,24 +15,27 @@ $(STAMP): pyproject.toml scripts/setup.sh
 setup: $(STAMP)
 
 # The main job on an embedded default, no KITTI and no training needed: simulate a drive (a
-# seed the bundled model never saw), preprocess it with the default preset into a verified
-# store, estimate its poses with the bundled model alone and refined (--refine icp), run
-# kiss-icp beside them, and compare the three against GT: the table is printed; report.md,
-# report.png and a render of one window land in $(DEMO)/.
+# seed the bundled model never saw) that comes back over a street it drove, preprocess it with
+# the default preset into a verified store, estimate its poses with the bundled model alone,
+# refined (--refine icp) without and with loop closure, run kiss-icp beside them, and compare
+# the four against GT: the table is printed; report.md, report.png, the refined run's quality
+# plot and a render of one window land in $(DEMO)/.
 demo: $(STAMP)
 	rm -rf $(DEMO)
-	$(HAPOSE) simulate $(DEMO)/kitti --sequences 00 --frames 120 --seed 11
+	$(HAPOSE) simulate $(DEMO)/kitti --sequences 00 --frames 800 --seed 121 --revisits 1
 	$(HAPOSE) preprocess $(DEMO)/kitti $(DEMO)/store.zarr
 	$(HAPOSE) inspect $(DEMO)/store.zarr --verify
 	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose
-	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose-icp --refine icp
+	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose-icp --refine icp --loops off
+	$(HAPOSE) predict $(DEMO)/store.zarr $(DEMO)/hapose-loops --refine icp
 	$(HAPOSE) baseline kiss-icp $(DEMO)/kitti $(DEMO)/kiss-icp --no-kitti-correction
-	for m in hapose hapose-icp kiss-icp; do \
+	for m in hapose hapose-icp hapose-loops kiss-icp; do \
 	  $(HAPOSE) evaluate $(DEMO)/kitti $(DEMO)/$$m --protocol all --json $(DEMO)/$$m.json || exit 1; done
-	$(HAPOSE) report $(DEMO)/hapose.json $(DEMO)/hapose-icp.json $(DEMO)/kiss-icp.json \
-	  --names hapose,hapose+icp,kiss-icp --out $(DEMO)
+	$(HAPOSE) evaluate $(DEMO)/kitti $(DEMO)/hapose-loops --plots $(DEMO)/plots > /dev/null
+	$(HAPOSE) report $(DEMO)/hapose.json $(DEMO)/hapose-icp.json $(DEMO)/hapose-loops.json $(DEMO)/kiss-icp.json \
+	  --names hapose,hapose+icp,hapose+icp+loops,kiss-icp --out $(DEMO)
 	$(HAPOSE) render $(DEMO)/kitti --sequence 00 --start 40 --poses hapose=$(DEMO)/hapose \
-	  --poses hapose+icp=$(DEMO)/hapose-icp --poses kiss-icp=$(DEMO)/kiss-icp --out $(DEMO)/render.png
+	  --poses hapose+icp+loops=$(DEMO)/hapose-loops --poses kiss-icp=$(DEMO)/kiss-icp --out $(DEMO)/render.png
 
 # The trainer's demo: simulate three short drives, preprocess them into a verified store,
 # train the cpu preset briefly on two, predict the third with that checkpoint and evaluate it.

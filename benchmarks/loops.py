@@ -82,13 +82,20 @@ def _evaluate(root: Path, est: Path) -> dict:
 
 
 def _loops_found(out: Path, gt_velo: np.ndarray) -> dict:
+    """The accepted loops against the GT's: a loop is true when its two scans' GT positions are
+    within 5 m (at the loop closure's own separation, 150 scans), recall over the GT's revisited
+    places (:func:`hapose.eval.loops.loop_precision_recall`)."""
     from hapose.eval.loops import loop_precision_recall
+    from hapose.registration.loops import LoopConfig
 
     run = json.loads((out / "run.json").read_text())
     lc = run["sequences"]["00"]["refine"]["loop_closure"]
     found = [tuple(lp["scans"]) for lp in lc["loops"]]
-    pr = loop_precision_recall(found, gt_velo)
-    return {"loops": len(found), "candidates": lc["candidates"], "rejected": lc["rejected"], **pr}
+    scores = loop_precision_recall(np.array(found, dtype=np.int64).reshape(-1, 2), gt_velo,
+                                   min_separation=LoopConfig().min_separation, radius=5.0)
+    return {"loops": len(found), "true": scores.true_pairs, "false": scores.found_pairs - scores.true_pairs,
+            "recall": scores.recall, "segments": scores.segments, "candidates": lc["candidates"],
+            "rejected": lc["rejected"]}
 
 
 def _sharpness(root: Path, est: Path, out: Path) -> float:
