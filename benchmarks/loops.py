@@ -65,7 +65,7 @@ def _plain_seeds(count: int, frames: int, start: int) -> list[int]:
     seed = start
     while len(seeds) < count:
         _, _, traj = sequence_trajectory(seed, "00", frames)
-        if not gt_loops(traj.poses_velo):
+        if not len(gt_loops(traj.poses_velo)):
             seeds.append(seed)
         seed += 1
     return seeds
@@ -81,19 +81,32 @@ def _evaluate(root: Path, est: Path) -> dict:
             "window_ape_r_rad": res["windows"]["mean_rotation_rad"]}
 
 
-def _loops_found(out: Path, gt_velo: np.ndarray) -> dict:
-    """The accepted loops against the GT's: a loop is true when its two scans' GT positions are
-    within 5 m (at the loop closure's own separation, 150 scans), recall over the GT's revisited
-    places (:func:`hapose.eval.loops.loop_precision_recall`)."""
+def _loops_found(out: Path, gt_velo: np.ndarray, T_cam0_velo: np.ndarray) -> dict:
+    """The accepted loops against the GT's.
+
+    ``true`` / ``false``: by the GT's definition (:func:`hapose.eval.loops.loop_precision_recall`:
+    the two scans' GT positions within 5 m, at the loop closure's own separation of 150 scans);
+    ``recall`` over the GT's revisited places. ``wrong``: loops that bent the drive, whose two
+    scans' relative pose in the result is further than 0.5 m or 0.02 rad from the GT's (a loop
+    between scans 8 m apart that registered right is not a GT loop, and not wrong).
+    """
     from hapose.eval.loops import loop_precision_recall
+    from hapose.geometry import inverse
+    from hapose.registration.icp import correction_size
     from hapose.registration.loops import LoopConfig
+    from hapose.trajectories import read_kitti_poses
+    from hapose.trajectories.stitch import kitti_camera_to_velo
 
     run = json.loads((out / "run.json").read_text())
     lc = run["sequences"]["00"]["refine"]["loop_closure"]
     found = [tuple(lp["scans"]) for lp in lc["loops"]]
     scores = loop_precision_recall(np.array(found, dtype=np.int64).reshape(-1, 2), gt_velo,
                                    min_separation=LoopConfig().min_separation, radius=5.0)
+    est = kitti_camera_to_velo(read_kitti_poses(out / "00.txt"), T_cam0_velo)
+    errors = [correction_size(inverse(est[i]) @ est[j], inverse(gt_velo[i]) @ gt_velo[j]) for i, j in found]
     return {"loops": len(found), "true": scores.true_pairs, "false": scores.found_pairs - scores.true_pairs,
+            "wrong": sum(1 for dt, dr in errors if dt > 0.5 or dr > 0.02),
+            "worst_loop_error_m": max((dt for dt, _ in errors), default=0.0),
             "recall": scores.recall, "segments": scores.segments, "candidates": lc["candidates"],
             "rejected": lc["rejected"]}
 
@@ -162,11 +175,11 @@ def main() -> None:
         d = work / label
         d.mkdir(exist_ok=True)
         root, store = d / "kitti", d / "store.zarr"
-        sim = [*HAPOSE, "simulate", root, "--sequences", "00", "--frames", args.frames, "--seed", seed]
+        sim = [*HAPOSE, "simulate", root, "--sequences", "00", "--frames", args.frames, "--seed", seed, "--quiet"]
         if revisits:
             sim += ["--revisits", revisits]
         _timed(sim, root / "poses" / "00.txt", log)
-        _timed([*HAPOSE, "preprocess", root, store], store / "zarr.json", log)
+        _timed([*HAPOSE, "preprocess", root, store, "--quiet"], store / "zarr.json", log)
         outs = {"hapose+loops": d / "hapose-loops", "hapose": d / "hapose", "kiss-icp": d / "kiss-icp"}
         seconds = {
             "hapose+loops": _timed([*HAPOSE, "predict", store, outs["hapose+loops"], "--refine", "icp", "--quiet"],
@@ -182,13 +195,14 @@ def main() -> None:
             runner = Path(__file__).with_name("kiss_slam_runner.py")
             seconds["kiss-slam"] = _timed([args.kiss_slam_python, runner, root, "00", outs["kiss-slam"] / "00.txt"],
                                           outs["kiss-slam"] / "00.txt", log)
-        gt_velo = PoseStore(store).sequence("00").poses_velo
+        stored = PoseStore(store).sequence("00")
+        gt_velo = stored.poses_velo
         truth = gt_loops(gt_velo)
         row = {"drive": label, "seed": seed, "revisits": revisits, "scans": args.frames, "gt_loop_pairs": len(truth),
                "methods": {}}
         for name, out in outs.items():
             row["methods"][name] = {**_evaluate(root, out), "seconds": seconds[name]}
-        row["loops"] = _loops_found(outs["hapose+loops"], gt_velo)
+        row["loops"] = _loops_found(outs["hapose+loops"], gt_velo, stored.T_cam0_velo)
         for name in ("hapose", "hapose+loops"):
             row["methods"][name]["sharpness_m"] = _sharpness(root, outs[name], d / f"map-{name}.ply")
         rows.append(row)
@@ -205,12 +219,12 @@ def main() -> None:
             sharp = f"{m['sharpness_m']:.4f}" if "sharpness_m" in m else ""
             print(f"| {r['drive']} | {name} | {m['ate_m']:.3f} | {m['t_rel_percent']:.3f} | "
                   f"{m['r_rel_deg_per_100m']:.4f} | {m['window_ape_t_m']:.4f} | {m['seconds']:.1f} | {sharp} |")
-    print("\n| drive | GT loop pairs | loops | true | false | recall | candidates | rejected |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("\n| drive | GT loop pairs | loops | true | false | wrong | worst (m) | recall | candidates | rejected |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         lp = r["loops"]
-        print(f"| {r['drive']} | {r['gt_loop_pairs']} | {lp['loops']} | {lp['true']} | {lp['false']} | "
-              f"{lp['recall']:.2f} | {lp['candidates']} | {lp['rejected']} |")
+        print(f"| {r['drive']} | {r['gt_loop_pairs']} | {lp['loops']} | {lp['true']} | {lp['false']} | {lp['wrong']} | "
+              f"{lp['worst_loop_error_m']:.3f} | {lp['recall']:.2f} | {lp['candidates']} | {lp['rejected']} |")
     if args.json:
         args.json.write_text(json.dumps({"drives": rows}, indent=2))
 

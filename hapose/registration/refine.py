@@ -17,7 +17,7 @@ identity), refinement
    starting at every scan would cost as much again for constraints that barely differ;
 3. puts all of them in one pose graph over the whole drive (:mod:`.pose_graph`): consecutive
    pairs as odometry edges, the others as robust edges, each with its ICP information; a
-   consecutive pair that no guess registers keeps its best guess as a weak edge, so the graph
+   consecutive pair that no guess registers keeps its first guess as a weak edge, so the graph
    stays connected, and its scan is marked weak (:mod:`.quality`);
 4. closes the drive's loops (:mod:`.loops`, ``loops.enabled``): revisits found by position,
    verified on local maps, added to the same graph as robust edges, solved again.
@@ -284,7 +284,7 @@ def refine_trajectory(
         if p.accepted:
             edges.append(PoseEdge(p.i, p.j, p.T_i_j, edge_information(p.T_i_j, p.information, config.point_sigma)))
         else:
-            logger.info("pair %d-%d not registered (fitness %.2f); its best guess stays", p.i, p.j, p.fitness)
+            logger.info("pair %d-%d not registered (fitness %.2f); its first guess stays", p.i, p.j, p.fitness)
             edges.append(PoseEdge(p.i, p.j, p.init_T_i_j, fallback))
     edges += [PoseEdge(p.i, p.j, p.T_i_j, edge_information(p.T_i_j, p.information, config.point_sigma), robust=True)
               for p in far if p.accepted]
