@@ -159,6 +159,7 @@ def main() -> None:
     ap.add_argument("--plain-drives", type=int, default=2)
     ap.add_argument("--seed", type=int, default=40, help="the revisiting drives' seeds: SEED, SEED + 1, ...")
     ap.add_argument("--kiss-slam-python", type=Path, help="a venv's python with kiss-slam 0.0.2 installed")
+    ap.add_argument("--prepare-only", action="store_true", help="simulate and preprocess the drives, nothing else")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -180,6 +181,8 @@ def main() -> None:
             sim += ["--revisits", revisits]
         _timed(sim, root / "poses" / "00.txt", log)
         _timed([*HAPOSE, "preprocess", root, store, "--quiet"], store / "zarr.json", log)
+        if args.prepare_only:
+            continue
         outs = {"hapose+loops": d / "hapose-loops", "hapose": d / "hapose", "kiss-icp": d / "kiss-icp"}
         seconds = {
             "hapose+loops": _timed([*HAPOSE, "predict", store, outs["hapose+loops"], "--refine", "icp", "--quiet"],

@@ -1,15 +1,17 @@
-"""A sparse pose graph over a whole drive: Gauss-Newton on SE(3), one sparse solve a step.
-
-Open3D's ``global_optimization`` solves its normal equations densely (6F x 6F), so its cost grows
-with the cube of the drive's length, where a drive's graph of pairs a few scans apart is a band a
-few blocks wide. This solver keeps the band sparse, so that a whole drive is one graph, and stays
-pure numpy/scipy (its cost on a 2,000-scan drive: ``experiments/2026-12-20-refine-ground/``).
+"""A pose graph over a whole drive, solved by GTSAM's Levenberg-Marquardt on SE(3).
 
 Each node k is a pose ``T_world_k``; an edge ``(i, j)`` measures ``T_i_j`` with a 6 x 6
-information matrix over (rotation, translation) in frame i, Open3D's order. The error of an edge
-is ``(Log(R_ij^T R_i^T R_j), R_i^T (t_j - t_i) - t_ij)``; node 0 is fixed; each step updates
-``R_k <- R_k Exp(phi_k)`` and ``t_k <- t_k + rho_k``. Edges marked robust get Cauchy weights on
-their chi-square, so one wrong loop-like pair cannot bend the drive.
+information matrix over (rotation, translation) in frame i, Open3D's order. The error of an edge,
+as this module states it (:func:`edge_errors`), is ``(Log(R_ij^T R_i^T R_j), R_i^T (t_j - t_i) -
+t_ij)``; node 0 stays where the start puts it. Edges marked robust get Cauchy weights on their
+chi-square (scale ``robust_scale``), so one wrong loop-like pair cannot bend the drive.
+
+The solver is GTSAM 4.3 (BSD; ``BetweenFactorPose3`` edges, ``LevenbergMarquardtOptimizer``),
+chosen by measurement over the sparse Gauss-Newton this module had (SciPy's ``spsolve``): the same
+solution, 20x faster on a 2,000-scan graph with loops and 47x on a 10,000-scan one, where that
+LU's fill-in grew with every loop (experiments/2026-12-22-slam-libraries). GTSAM's error of an
+edge is ``Log(Z^-1 T_i^-1 T_j)``: the same rotation part, and to first order the translation part
+turned by ``R_ij^T``, so an edge's information reaches it as ``D^T Omega D``, ``D = diag(I, R_ij)``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hapose.geometry import nearest_rigid
+from hapose.geometry import inverse, nearest_rigid
 
 
 @dataclass(frozen=True)
@@ -72,25 +74,23 @@ def edge_information(T_i_j: np.ndarray, information: np.ndarray, sigma: float) -
     return M_inv.T @ information @ M_inv / sigma**2
 
 
-def _right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
-    """``(E, 3, 3)`` the inverse right Jacobian of SO(3) at rotation vectors ``(E, 3)``."""
-    theta = np.linalg.norm(phi, axis=1)[:, None, None]
-    K = skew(phi)
-    small = theta < 1e-6
-    th = np.where(small, 1.0, theta)
-    coef = np.where(small, 1.0 / 12.0, 1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
-    return np.eye(3) + 0.5 * K + coef * (K @ K)
-
-
-def _errors(R: np.ndarray, t: np.ndarray, ii: np.ndarray, jj: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, ...]:
+def edge_errors(poses: np.ndarray, edges: list[PoseEdge]) -> np.ndarray:
+    """``(E, 6)`` each edge's error at ``poses`` ``(F, 4, 4)`` (the module docstring's)."""
     from scipy.spatial.transform import Rotation
 
-    Ri, Rj = R[ii], R[jj]
-    RiT = np.swapaxes(Ri, 1, 2)
+    ii = np.array([e.i for e in edges])
+    jj = np.array([e.j for e in edges])
+    Z = nearest_rigid(np.stack([e.T_i_j for e in edges]))
+    R, t = poses[:, :3, :3], poses[:, :3, 3]
+    RiT = np.swapaxes(R[ii], 1, 2)
     v = np.einsum("eab,eb->ea", RiT, t[jj] - t[ii])
-    E_rot = np.einsum("eba,ebc,ecd->ead", Z[:, :3, :3], RiT, Rj)  # R_ij^T R_i^T R_j
-    e = np.concatenate([Rotation.from_matrix(E_rot).as_rotvec(), v - Z[:, :3, 3]], axis=1)
-    return e, v, RiT, Rj
+    E_rot = np.einsum("eba,ebc,ecd->ead", Z[:, :3, :3], RiT, R[jj])  # R_ij^T R_i^T R_j
+    return np.concatenate([Rotation.from_matrix(E_rot).as_rotvec(), v - Z[:, :3, 3]], axis=1)
+
+
+def _chi2(poses: np.ndarray, edges: list[PoseEdge]) -> np.ndarray:
+    e = edge_errors(poses, edges)
+    return np.einsum("ea,eab,eb->e", e, np.stack([x.information for x in edges]).astype(np.float64), e)
 
 
 def optimize_pose_graph(
@@ -99,23 +99,23 @@ def optimize_pose_graph(
     *,
     iterations: int = 20,
     robust_scale: float = 10.0,
-    tolerance: float = 1e-9,
+    tolerance: float = 1e-5,
 ) -> GraphResult:
     """Fit all node poses to the edges; node 0 stays where ``init_poses`` puts it.
 
     Args:
         init_poses: ``(F, 4, 4)`` initial ``T_world_k`` (rigid).
         edges: measurements; every node must be reached from node 0 through them.
-        iterations: Gauss-Newton steps at most.
-        robust_scale: the Cauchy kernel's chi-square scale for robust edges.
-        tolerance: stop when a step lowers the chi-square by less than this share of it.
+        iterations: Levenberg-Marquardt steps at most.
+        robust_scale: the Cauchy kernel's chi-square scale for robust edges (weight
+            ``1 / (1 + chi2 / robust_scale)``; GTSAM's Cauchy of ``k = sqrt(robust_scale)``).
+        tolerance: stop when a step lowers the error by less than this share of it (GTSAM's
+            relative error tolerance).
 
     Returns:
         The optimised poses and the solver's figures (:class:`GraphResult`).
     """
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-    from scipy.spatial.transform import Rotation
+    import gtsam
 
     # rigid, as the measurements below: a start chained from near-rigid steps is not, and the
     # solver would take its rotations' scale out of the translations
@@ -123,69 +123,33 @@ def optimize_pose_graph(
     F = len(poses)
     if F < 2 or not edges:
         return GraphResult(poses, 0, 0.0, 0.0, np.ones(len(edges)))
-    ii = np.array([e.i for e in edges])
-    jj = np.array([e.j for e in edges])
     # rigid measurements: a rotation off orthonormal (Open3D's ICP: 2e-5) makes edges that a chain
     # satisfies exactly disagree with every rigid trajectory (geometry.nearest_rigid)
     Z = nearest_rigid(np.stack([e.T_i_j for e in edges]))
-    Omega = np.stack([e.information for e in edges]).astype(np.float64)
+    graph = gtsam.NonlinearFactorGraph()
+    cauchy = gtsam.noiseModel.mEstimator.Cauchy.Create(float(np.sqrt(robust_scale)))
+    graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(poses[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)))
+    D = np.tile(np.eye(6), (len(edges), 1, 1))
+    D[:, 3:, 3:] = Z[:, :3, :3]
+    for e, Z_e, D_e in zip(edges, Z, D, strict=True):
+        info = D_e.T @ np.asarray(e.information, dtype=np.float64) @ D_e
+        noise: gtsam.noiseModel.Base = gtsam.noiseModel.Gaussian.Information(0.5 * (info + info.T))
+        if e.robust:
+            noise = gtsam.noiseModel.Robust.Create(cauchy, noise)
+        graph.add(gtsam.BetweenFactorPose3(int(e.i), int(e.j), gtsam.Pose3(Z_e), noise))
+    values = gtsam.Values()
+    for k, T in enumerate(poses):
+        values.insert(k, gtsam.Pose3(T))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(int(iterations))
+    params.setRelativeErrorTol(float(tolerance))
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = optimizer.optimize()
+    out = np.stack([result.atPose3(k).matrix() for k in range(F)])
+    # node 0 exactly where it started (the prior holds it to 1e-6): the solution moved rigidly back
+    out = nearest_rigid(np.einsum("ab,kbc->kac", poses[0] @ inverse(out[0]), out))
+    out[0] = poses[0]
+    chi2_initial, chi2 = float(_chi2(poses, edges).sum()), _chi2(out, edges)
     robust = np.array([e.robust for e in edges])
-    R, t = poses[:, :3, :3].copy(), poses[:, :3, 3].copy()
-
-    def chi2_of(R, t):
-        e = _errors(R, t, ii, jj, Z)[0]
-        return e, np.einsum("ea,eab,eb->e", e, Omega, e)
-
-    def cost(chi2):  # the objective IRLS minimises: Cauchy's rho on robust edges
-        return float(np.where(robust, robust_scale * np.log1p(chi2 / robust_scale), chi2).sum())
-
-    e, chi2 = chi2_of(R, t)
-    chi2_initial = float(chi2.sum())
-    weights = np.ones(len(edges))
-    steps = 0
-    for steps in range(1, iterations + 1):  # noqa: B007 (the count is returned)
-        e, v, RiT, Rj = _errors(R, t, ii, jj, Z)
-        chi2 = np.einsum("ea,eab,eb->e", e, Omega, e)
-        weights = np.where(robust, 1.0 / (1.0 + chi2 / robust_scale), 1.0)
-        # d e / d (phi_i, rho_i) and d e / d (phi_j, rho_j), 6 x 6 per edge
-        Ai = np.zeros((len(edges), 6, 6))
-        Aj = np.zeros((len(edges), 6, 6))
-        Jr_inv = _right_jacobian_inv(e[:, :3])
-        Ai[:, :3, :3] = -Jr_inv @ np.einsum("eba,ebc->eac", Rj, np.swapaxes(RiT, 1, 2))  # -Jr^-1 R_j^T R_i
-        Ai[:, 3:, :3] = skew(v)
-        Ai[:, 3:, 3:] = -RiT
-        Aj[:, :3, :3] = Jr_inv
-        Aj[:, 3:, 3:] = RiT
-        W = Omega * weights[:, None, None]
-        blocks, rows, cols = [], [], []
-        for A, a in ((Ai, ii), (Aj, jj)):
-            for B, b in ((Ai, ii), (Aj, jj)):
-                blocks.append(np.einsum("eka,ekl,elb->eab", A, W, B))
-                rows.append(a)
-                cols.append(b)
-        g = np.zeros((F, 6))
-        np.add.at(g, ii, np.einsum("eka,ekl,el->ea", Ai, W, e))
-        np.add.at(g, jj, np.einsum("eka,ekl,el->ea", Aj, W, e))
-        blk = np.concatenate(blocks)
-        r = np.concatenate(rows)
-        c = np.concatenate(cols)
-        rr = (r[:, None, None] * 6 + np.arange(6)[None, :, None]).repeat(6, axis=2)
-        cc = (c[:, None, None] * 6 + np.arange(6)[None, None, :]).repeat(6, axis=1)
-        H = sp.coo_matrix((blk.ravel(), (rr.ravel(), cc.ravel())), shape=(6 * F, 6 * F)).tocsc()
-        # node 0 fixed: solve for the others only
-        H = H[6:, 6:] + sp.identity(6 * (F - 1), format="csc") * 1e-9
-        dx = -spla.spsolve(H, g[1:].ravel())
-        dx = np.concatenate([np.zeros(6), dx]).reshape(F, 6)
-        R_new = R @ Rotation.from_rotvec(dx[:, :3]).as_matrix()
-        t_new = t + dx[:, 3:]
-        _, chi2_new = chi2_of(R_new, t_new)
-        old, new = cost(chi2), cost(chi2_new)
-        if new > old:  # a step that does not help: the linearisation no longer holds
-            break
-        R, t = R_new, t_new
-        if old - new <= tolerance * max(old, 1e-300):
-            break
-    _, chi2 = chi2_of(R, t)
-    out = np.tile(np.eye(4), (F, 1, 1))
-    out[:, :3, :3], out[:, :3, 3] = R, t
-    return GraphResult(out, steps, chi2_initial, float(chi2.sum()), weights)
+    weights = np.where(robust, 1.0 / (1.0 + chi2 / robust_scale), 1.0)
+    return GraphResult(out, int(optimizer.iterations()), chi2_initial, float(chi2.sum()), weights)
