@@ -300,7 +300,7 @@ def close_loops(
         edges: that graph's edges (odometry and the pairs further apart).
         config: the settings.
         point_sigma: m: scales the loops' information as the pairs' (``RefineConfig.point_sigma``).
-        graph_iterations: Gauss-Newton steps of each solve at most.
+        graph_iterations: Levenberg-Marquardt steps of each solve at most.
         pool: registers the candidates concurrently (Open3D releases the GIL); None: one by one.
 
     Returns:

@@ -43,7 +43,7 @@ class PoseEdge:
 
 @dataclass(frozen=True)
 class GraphResult:
-    """``poses`` ``(F, 4, 4)`` ``T_world_k`` with node 0 as given; the Gauss-Newton steps taken;
+    """``poses`` ``(F, 4, 4)`` ``T_world_k`` with node 0 as given; the Levenberg-Marquardt steps taken;
     the total chi-square before and after; and per edge its final robust weight (1 when not robust)."""
 
     poses: np.ndarray

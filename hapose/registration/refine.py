@@ -104,7 +104,7 @@ class RefineConfig(StrictModel):
     point_sigma: float = Field(0.1, gt=0, description="m: scales ICP's per-point information into edge weights")
     fallback_sigma_m: float = Field(0.5, gt=0, description="m: weight of the initial guess where ICP failed")
     fallback_sigma_rad: float = Field(0.02, gt=0, description="rad: the same for rotation")
-    graph_iterations: int = Field(20, ge=1, description="Gauss-Newton steps of the drive's pose graph at most")
+    graph_iterations: int = Field(20, ge=1, description="Levenberg-Marquardt steps of the drive's pose graph at most")
     threads: int = Field(0, ge=0, description="pairs registered at once; 0 = one per core")
     loops: LoopConfig = Field(default_factory=LoopConfig, description="loop closure over the whole drive")
 
@@ -126,7 +126,7 @@ class RefineResult:
         steps: per consecutive pair ``(i, i + 1)``, which guess it kept and which it tried.
         seconds: wall time of the whole refinement (ICP, graph, reading scans through the loader).
         graph_seconds: of which the pose graph.
-        graph_iterations: its Gauss-Newton steps.
+        graph_iterations: its Levenberg-Marquardt steps.
         weak_eigenvalue: the threshold that marks a scan weak (:func:`.quality.scan_quality`).
     """
 
