@@ -16,7 +16,7 @@ side by side as whole commands, each timed from its start to its exit:
 Metrics (``hapose evaluate``'s, KITTI camera frame): ATE (whole-drive APE RMSE after an SE(3)
 Umeyama alignment), t_rel / r_rel (the devkit's), mean window APE (windows of 10); loop closure's
 loops against the GT's (:mod:`hapose.eval.loops`: found, true, false, recall of the revisited
-places); the map's sharpness (``hapose map --sharpness``, every 5th scan) with and without loops.
+places); the map's sharpness (``hapose map --sharpness``, every 10th scan) with and without loops.
 A top-down figure of the first revisiting drive (GT, kiss-icp, hapose with and without loops,
 the accepted loop edges) goes beside the JSON.
 
@@ -114,7 +114,7 @@ def _loops_found(out: Path, gt_velo: np.ndarray, T_cam0_velo: np.ndarray) -> dic
 def _sharpness(root: Path, est: Path, out: Path) -> float:
     from hapose.pipelines.map import run_map
 
-    return float(run_map(root, est, "00", out, every=5, sharpness=True, progress=False).sharpness)
+    return float(run_map(root, est, "00", out, every=10, sharpness=True, progress=False).sharpness)
 
 
 def _figure(root: Path, outs: dict[str, Path], loops: list[tuple[int, int]], path: Path) -> None:
@@ -157,6 +157,7 @@ def main() -> None:
     ap.add_argument("--revisit-drives", type=int, default=4)
     ap.add_argument("--revisits", type=int, default=2)
     ap.add_argument("--plain-drives", type=int, default=2)
+    ap.add_argument("--plain-frames", type=int, help="the plain drives' scans (default --frames)")
     ap.add_argument("--seed", type=int, default=40, help="the revisiting drives' seeds: SEED, SEED + 1, ...")
     ap.add_argument("--kiss-slam-python", type=Path, help="a venv's python with kiss-slam 0.0.2 installed")
     ap.add_argument("--prepare-only", action="store_true", help="simulate and preprocess the drives, nothing else")
@@ -169,14 +170,16 @@ def main() -> None:
     work = args.work
     work.mkdir(parents=True, exist_ok=True)
     log = work / "commands.log"
-    drives = [(f"revisit-{k}", args.seed + k, args.revisits) for k in range(args.revisit_drives)]
-    drives += [(f"plain-{k}", s, 0) for k, s in enumerate(_plain_seeds(args.plain_drives, args.frames, 1000))]
+    plain_frames = args.plain_frames or args.frames
+    drives = [(f"revisit-{k}", args.seed + k, args.revisits, args.frames) for k in range(args.revisit_drives)]
+    drives += [(f"plain-{k}", s, 0, plain_frames)
+               for k, s in enumerate(_plain_seeds(args.plain_drives, plain_frames, 1000))]
     rows = []
-    for label, seed, revisits in drives:
+    for label, seed, revisits, frames in drives:
         d = work / label
         d.mkdir(exist_ok=True)
         root, store = d / "kitti", d / "store.zarr"
-        sim = [*HAPOSE, "simulate", root, "--sequences", "00", "--frames", args.frames, "--seed", seed, "--quiet"]
+        sim = [*HAPOSE, "simulate", root, "--sequences", "00", "--frames", frames, "--seed", seed, "--quiet"]
         if revisits:
             sim += ["--revisits", revisits]
         _timed(sim, root / "poses" / "00.txt", log)
@@ -201,7 +204,7 @@ def main() -> None:
         stored = PoseStore(store).sequence("00")
         gt_velo = stored.poses_velo
         truth = gt_loops(gt_velo)
-        row = {"drive": label, "seed": seed, "revisits": revisits, "scans": args.frames, "gt_loop_pairs": len(truth),
+        row = {"drive": label, "seed": seed, "revisits": revisits, "scans": frames, "gt_loop_pairs": len(truth),
                "methods": {}}
         for name, out in outs.items():
             row["methods"][name] = {**_evaluate(root, out), "seconds": seconds[name]}
