@@ -4,15 +4,17 @@ No single guess holds everywhere: the network's step can be metres off on a scen
 training drives, the constant-velocity step (the previous refined step) fails where the car brakes
 or turns hard at a low scan rate, and the identity fails at speed. Each consecutive pair ``(i, i +
 1)`` is registered from its first guess (the initial trajectory's step, or constant velocity); only
-where that registers poorly (not accepted, or a fitness under ``retry_fitness``) or where its result
-disagrees with the constant-velocity step by more than ICP's basin are the other guesses tried,
-near-duplicates of a guess already tried dropped. The result kept is the one that registers best
+where that registers poorly (not accepted, or a fitness under ``retry_fitness``), where the guess or
+its result disagrees with the constant-velocity step by more than ICP's basin, or where there is no
+constant-velocity step yet (the drive's first pair) are the other guesses tried, near-duplicates of
+a guess already tried dropped. The result kept is the one that registers best
 (:func:`score`: accepted first, then fitness and inlier RMSE, with a penalty for disagreeing with
 the constant-velocity step that decides between the positions a corridor leaves free); where no
 guess registers, the first guess stays, as a weak edge.
 
-The disagreement test is on the first guess's *result*, not the guess: a guess outside the basin
-whose ICP still converged next to the constant-velocity step needs no second try.
+ICP from a guess metres off can converge to a wrong place that still registers well (fitness
+0.78 for a step 3 m off on a simulated street), so a guess outside the basin is tried against
+the others even where its own result looks good; the score then decides.
 """
 
 from __future__ import annotations
@@ -23,6 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hapose.registration.icp import PairResult, correction_size
+
+#: How much better (in :func:`score`) another guess must register to replace the first: guesses
+#: that converge to one place score within noise of each other, and the first then stays.
+MARGIN = 0.01
 
 #: The guesses a consecutive pair can start from, by name. ``poses``: the step of the initial
 #: trajectory (the network's, in ``hapose predict``); ``constant-velocity``: the previous scan's
@@ -90,10 +96,12 @@ def _close(a: np.ndarray, b: np.ndarray, tol: tuple[float, float]) -> bool:
 
 
 def needs_others(first: PairResult, velocity: np.ndarray | None, policy: GuessPolicy) -> bool:
-    """Whether the first guess's registration calls for the other guesses (the module docstring)."""
-    if not first.accepted or first.fitness < policy.retry_fitness:
+    """Whether the first guess's registration calls for the other guesses (the module docstring):
+    it registered poorly, or it or its guess is further than the basin from the constant-velocity
+    step, or there is no such step to check it against (the drive's first pair)."""
+    if not first.accepted or first.fitness < policy.retry_fitness or velocity is None:
         return True
-    return velocity is not None and not _close(velocity, first.T_i_j, policy.basin)
+    return not (_close(velocity, first.T_i_j, policy.basin) and _close(velocity, first.init_T_i_j, policy.basin))
 
 
 def choose_step(
@@ -131,6 +139,6 @@ def choose_step(
         tried_T.append(T)
         tried.append(name)
         s = score(p, velocity, policy)
-        if p.accepted and s > best_score:
+        if p.accepted and s > best_score + (MARGIN if best is first else 0.0):
             best, best_name, best_score = p, name, s
     return StepChoice(best, best_name, tuple(tried))

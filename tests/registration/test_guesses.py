@@ -51,8 +51,11 @@ def test_a_spoiled_first_guess_is_carried_by_the_others(street_drive):
     by_scan = {c.pair.j: c.guess for c in res.steps}
     assert all(by_scan[k] != "network" for k in bad)
     assert won["network"] == 39 - len(bad)
-    # the clean run tried nothing else where the network's step agreed with constant velocity
-    assert clean.summary()["guesses_tried"] == {"network": 39}
+    # the clean run tried nothing else where the network's step agreed with constant velocity: the
+    # identity for the drive's first pair only (no constant velocity to check it against), which
+    # converged to the same place and left the network's step in place
+    assert clean.summary()["guesses_tried"] == {"network": 39, "identity": 1}
+    assert clean.summary()["guesses_won"] == {"network": 39}
     assert clean.summary()["weak_scans"] == [] and res.summary()["weak_scans"] == []
 
 
@@ -102,6 +105,12 @@ def test_the_rules_of_the_choice():
     calls = []
     c = choose_step(good, "network", v, POLICY, lambda T: calls.append(T) or good)
     assert c.guess == "network" and c.tried == ("network",) and calls == []
+    # a guess 2 m off whose ICP came back next to constant velocity is still checked against the
+    # others (ICP from metres off can land on a wrong place that registers well)
+    assert needs_others(_pair(good.T_i_j, make_se3(np.eye(3), [3.0, 0, 0]), 0.9), v, POLICY)
+    # another guess that registers as well (within MARGIN) leaves the first in place
+    c = choose_step(good, "network", None, POLICY, lambda T: _pair(good.T_i_j, T, 0.905))
+    assert c.guess == "network" and c.tried == ("network", "identity")
     # a result 2 m from constant velocity tries both others; the one that registers better wins
     off = _pair(make_se3(np.eye(3), [3.0, 0, 0]), make_se3(np.eye(3), [3.2, 0, 0]), 0.7)
     better = {1.0: 0.9, 0.0: 0.6}
