@@ -85,9 +85,11 @@ class Runner:
         return poses, time.perf_counter() - t
 
     def refine(self, inputs, init_poses, init, robust: bool = False):
+        from hapose.registration.loops import LoopConfig
         from hapose.registration.refine import RefineConfig
 
-        cfg = RefineConfig() if robust else RefineConfig(guesses=())
+        # the single-guess seeds as the refinement was before robust guesses and loops came
+        cfg = RefineConfig() if robust else RefineConfig(guesses=(), loops=LoopConfig(enabled=False))
         res = self.engine.refine(inputs.registration_rows, init_poses, init=init, config=cfg)
         return res.poses_velo, res.seconds, res.summary()
 

@@ -106,6 +106,10 @@ def plot_sequence(result: SequenceEvaluation, out_dir: str | Path, dpi: int = 12
     return [top, errors]
 
 
+#: The columns of a quality table that :func:`plot_quality` draws.
+QUALITY_COLUMNS = ("frame", "guess", "fitness", "weakest", "weak", "loop")
+
+
 def plot_quality(name: str, quality: dict[str, np.ndarray], out_dir: str | Path, *,
                  ape_t_m: np.ndarray | None = None, dpi: int = 120) -> Path:
     """Write ``{name}_quality.png``: a refined trajectory's per-scan quality along the drive

@@ -220,14 +220,21 @@ def run_evaluate(
         report.sequences.append(res)
 
     if plots_dir is not None:
-        from hapose.eval.plots import plot_quality, plot_sequence
+        from hapose.eval.plots import QUALITY_COLUMNS, plot_quality, plot_sequence
         from hapose.trajectories import quality_file_name, read_quality
+        from hapose.trajectories.files import run_record
 
+        record = run_record(Path(est_dir)) or {}
         for res in report.sequences:
             report.plot_paths += [str(p) for p in plot_sequence(res, plots_dir)]
             quality_path = Path(est_dir) / quality_file_name(res.name)
-            if quality_path.is_file():  # a refined run's per-scan quality, plotted along the drive
-                quality = read_quality(quality_path)
+            # a refined run's per-scan quality, plotted along the drive; a file left by an earlier
+            # refined run into the folder of one that was not is not this trajectory's
+            sequences = record.get("sequences")
+            seq_record = sequences.get(res.name) if isinstance(sequences, dict) else None
+            refined = isinstance(seq_record, dict) and bool(seq_record.get("refine"))
+            if quality_path.is_file() and refined:
+                quality = read_quality(quality_path, QUALITY_COLUMNS)
                 ape = res.per_scan["ape_t_m"] if len(quality["frame"]) == res.num_scans else None
                 report.plot_paths.append(str(plot_quality(res.name, quality, plots_dir, ape_t_m=ape)))
     if json_path is not None:

@@ -12,13 +12,14 @@ alike. After the drive's first pose graph (:mod:`.refine`), loop closure
    ``map_step``-th), put together with the refined poses and voxelised, registered coarse then
    fine from the refined guess. A candidate is accepted on fitness, RMSE, the number of matches
    and a correction no larger than the drift radius (:func:`verify_loop`);
-3. keeps the loops that agree with their neighbours: along one revisit the drift to remove
-   changes slowly, so a loop whose correction differs from the median of the loops around it by
-   more than ``consistency_m`` is rejected, and a loop with fewer than two neighbours only if its
-   correction is that small (:func:`consistent_loops`);
+3. keeps the loops that agree with their neighbours: the cycle through two loops of one revisit
+   and the short stretches of the drive between their ends closes within ``consistency_m`` /
+   ``consistency_rad`` when both are right, whatever drift gathered between the passes; a loop
+   that disagrees with most of its neighbours waits for the next round, and one with no
+   neighbour is kept only if its correction is that small (:func:`consistent_loops`);
 4. adds them to the drive's graph as robust edges (Cauchy weights, :mod:`.pose_graph`),
    weighted by their registration's information, solves, drops the loops the solution still
-   disagrees with and solves again;
+   disagrees with and solves again (up to three times);
 5. repeats from 1 (``rounds``): the first solve brings other pairs close enough in space to be
    candidates, and re-registering them from better guesses closes more of the revisit.
 
@@ -62,11 +63,16 @@ class LoopConfig(StrictModel):
     min_fitness: float = Field(0.6, ge=0, le=1, description="share of each map matched in the other, at least")
     max_rmse_m: float = Field(0.25, gt=0, description="m: inlier RMSE of the fine stage at most")
     min_correspondences: int = Field(2000, ge=1, description="matched points at least")
-    consistency_m: float = Field(0.5, gt=0, description="m: how far a loop's correction may be from its neighbours'")
+    max_correction_rad: float = Field(0.3, gt=0, description="rad: a loop turned further than this from its guess is "
+                                      "rejected (the translation's bound is the drift radius)")
+    consistency_m: float = Field(0.5, gt=0, description="m: how far the cycle through two neighbouring loops may miss")
+    consistency_rad: float = Field(0.02, gt=0, description="rad: the same for rotation")
     neighbours: int = Field(50, ge=1, description="scans: loops this close at both ends are neighbours")
     residual_m: float = Field(0.5, gt=0, description="m: a loop the solution misses by more than this is dropped")
     residual_rad: float = Field(0.02, gt=0, description="rad: the same for rotation")
     rounds: int = Field(2, ge=1, description="candidate, verify, solve rounds at most")
+    robust_scale: float = Field(10.0, gt=0, description="the Cauchy kernel's chi-square scale on loop (and long "
+                                "pair) edges in the solves with loops")
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,7 +94,7 @@ class LoopResult:
     def record(self) -> dict:
         """What ``run.json`` lists of an accepted loop."""
         return {"scans": [self.pair.i, self.pair.j], "correction_m": round(self.correction[0], 4),
-                "correction_rad": round(self.correction[1], 5), "fitness": round(self.overlap, 4),
+                "correction_rad": round(self.correction[1], 5), "overlap": round(self.overlap, 4),
                 "rmse_m": round(self.pair.rmse, 4)}
 
 
@@ -163,7 +169,8 @@ def local_map(load_rows: Callable[[int], np.ndarray], poses: np.ndarray, centre:
     """An Open3D cloud with normals of the scans around ``centre`` in ``centre``'s frame."""
     T_c = inverse(poses[centre])
     parts = []
-    for k in range(max(centre - config.map_half, 0), min(centre + config.map_half + 1, len(poses)), config.map_step):
+    offsets = range(-(config.map_half // config.map_step) * config.map_step, config.map_half + 1, config.map_step)
+    for k in (centre + d for d in offsets if 0 <= centre + d < len(poses)):  # the centre always among them
         rows = np.asarray(load_rows(k), dtype=np.float64)
         T = T_c @ poses[k]
         parts.append(np.hstack([rows[:, :3] @ T[:3, :3].T + T[:3, 3], rows[:, 3:6] @ T[:3, :3].T]))
@@ -183,7 +190,7 @@ def verify_loop(i: int, j: int, map_i: Any, map_j: Any, guess: np.ndarray, path_
     judge it (the module docstring, step 2)."""
     import open3d as o3d
 
-    gate = (drift_radius(path_m, config), 0.3)
+    gate = (drift_radius(path_m, config), config.max_correction_rad)
     coarse = register_pair(i, j, map_i, map_j, guess, max_distance=config.coarse_distance,
                            max_iterations=config.max_iterations, min_fitness=0.0, max_correction=(1e9, 1e9))
     fine = register_pair(i, j, map_i, map_j, coarse.T_i_j, max_distance=config.fine_distance,
@@ -208,23 +215,41 @@ def loop_correction(r: LoopResult, poses: np.ndarray) -> np.ndarray:
     return (poses[r.pair.i] @ r.pair.T_i_j)[:3, 3] - poses[r.pair.j][:3, 3]
 
 
-def consistent_loops(loops: Sequence[LoopResult], poses: np.ndarray,
-                     config: LoopConfig) -> tuple[list[LoopResult], list[LoopResult]]:
-    """``(kept, rejected)``: the loops whose correction agrees with the median of their neighbours'
-    (loops within ``neighbours`` scans at both ends), within ``consistency_m``; a loop with fewer
-    than two neighbours is kept only if its correction is that small itself."""
-    if not loops:
+def cycle_error(a: LoopResult, b: LoopResult, poses: np.ndarray) -> tuple[float, float]:
+    """``(m, rad)``: how far two loops disagree, as the cycle ``i_a -> j_a -> j_b -> i_b -> i_a``
+    of loop a, the drive's poses from ``j_a`` to ``j_b``, loop b backwards and the poses from ``i_b``
+    to ``i_a`` misses the identity. Only the short stretches between the loops' ends come from the
+    poses, so the test does not depend on the drift gathered between the two passes."""
+    ia, ja, ib, jb = a.pair.i, a.pair.j, b.pair.i, b.pair.j
+    C = a.pair.T_i_j @ (inverse(poses[ja]) @ poses[jb]) @ inverse(b.pair.T_i_j) @ (inverse(poses[ib]) @ poses[ia])
+    return correction_size(np.eye(4), C)
+
+
+def consistent_loops(new: Sequence[LoopResult], poses: np.ndarray, config: LoopConfig,
+                     kept: Sequence[LoopResult] = ()) -> tuple[list[LoopResult], list[LoopResult]]:
+    """``(consistent, inconsistent)`` of the loops ``new``, each judged against its neighbours among
+    ``kept`` and ``new`` (loops within ``neighbours`` scans at both ends): it is consistent when
+    the cycle through it and a neighbour (:func:`cycle_error`) closes within ``consistency_m`` /
+    ``consistency_rad`` for at least half of its neighbours; a loop with no neighbour, only if its
+    correction is within ``consistency_m`` itself. The loops ``kept`` are not judged again."""
+    pool = list(kept) + list(new)
+    if not new:
         return [], []
-    ij = np.array([[r.pair.i, r.pair.j] for r in loops])
-    c = np.stack([loop_correction(r, poses) for r in loops])
-    kept: list[LoopResult] = []
-    rejected: list[LoopResult] = []
-    for k, r in enumerate(loops):
+    ij = np.array([[r.pair.i, r.pair.j] for r in pool])
+    good: list[LoopResult] = []
+    bad: list[LoopResult] = []
+    for k, r in enumerate(pool[len(kept):], start=len(kept)):
         near = (np.abs(ij[:, 0] - ij[k, 0]) <= config.neighbours) & (np.abs(ij[:, 1] - ij[k, 1]) <= config.neighbours)
         near[k] = False
-        ref = np.median(c[near], axis=0) if near.sum() >= 2 else np.zeros(3)
-        (kept if np.linalg.norm(c[k] - ref) <= config.consistency_m else rejected).append(r)
-    return kept, rejected
+        if not near.any():
+            ok = float(np.linalg.norm(loop_correction(r, poses))) <= config.consistency_m
+        else:
+            agree = [all(x <= y for x, y in zip(cycle_error(r, pool[n], poses),
+                                                (config.consistency_m, config.consistency_rad), strict=True))
+                     for n in np.flatnonzero(near)]
+            ok = 2 * sum(agree) >= len(agree)
+        (good if ok else bad).append(r)
+    return good, bad
 
 
 def loop_edge(r: LoopResult, point_sigma: float) -> PoseEdge:
@@ -247,28 +272,30 @@ def solve_with_loops(
     *,
     point_sigma: float,
     graph_iterations: int,
-) -> tuple[np.ndarray | None, list[LoopResult], dict[str, int]]:
+) -> tuple[np.ndarray | None, list[LoopResult], dict[str, int], list[LoopResult]]:
     """Add verified loops ``new`` to a drive's graph (``edges`` and the loops ``kept`` so far):
     the consistent ones (:func:`consistent_loops`) as robust edges, solved from ``poses``; the
     loops the solution still misses by more than ``residual_m`` / ``residual_rad`` dropped and
     the graph solved again (up to three times).
 
     Returns:
-        ``(poses, loops, rejected)``: the solved ``T_world_k`` (None where no new loop was kept:
-        nothing to solve), the loops now in the graph, and the count of new loops rejected by
-        reason (``inconsistent``, ``residual``).
+        ``(poses, loops, rejected, inconsistent)``: the solved ``T_world_k`` (None where no new
+        loop was consistent: nothing to solve), the loops now in the graph, the count of loops
+        rejected by reason (``inconsistent``: new ones; ``residual``: any the solution missed),
+        and the new loops found inconsistent (their registration may hold once the drive is
+        solved with the others: :func:`close_loops` judges them again next round).
     """
     rejected: dict[str, int] = {}
-    kept_all, inconsistent = consistent_loops(kept + new, poses, config)
-    if [r for r in inconsistent if r in new]:
-        rejected["inconsistent"] = len([r for r in inconsistent if r in new])
-    if not [r for r in kept_all if r in new] and len(kept_all) == len(kept):
-        return None, kept, rejected
-    loops = kept_all
+    good, inconsistent = consistent_loops(new, poses, config, kept)
+    if inconsistent:
+        rejected["inconsistent"] = len(inconsistent)
+    if not good:
+        return None, list(kept), rejected, inconsistent
+    loops = list(kept) + good
 
     def solve(loops: list[LoopResult]) -> GraphResult:
         return optimize_pose_graph(poses, edges + [loop_edge(r, point_sigma) for r in loops],
-                                   iterations=graph_iterations)
+                                   iterations=graph_iterations, robust_scale=config.robust_scale)
 
     for _ in range(3):  # solve; drop the loops the solution still misses; solve again
         graph = solve(loops)
@@ -279,7 +306,7 @@ def solve_with_loops(
         loops = [r for r in loops if r not in missed]
     else:
         graph = solve(loops)
-    return graph.poses, loops, rejected
+    return graph.poses, loops, rejected, inconsistent
 
 
 def close_loops(
@@ -295,7 +322,9 @@ def close_loops(
     """Close a drive's loops (the module docstring).
 
     Args:
-        load_rows: ``load_rows(k)`` -> scan k's rows x y z nx ny nz ... (LiDAR frame).
+        load_rows: ``load_rows(k)`` -> scan k's rows x y z nx ny nz ... (LiDAR frame); called from
+            ``pool``'s threads, so it must be safe to call from several at once (rows in memory
+            are; a store's reader may not be).
         poses: ``(F, 4, 4)`` ``T_world_k``, the drive's graph solved without loops.
         edges: that graph's edges (odometry and the pairs further apart).
         config: the settings.
@@ -310,13 +339,14 @@ def close_loops(
     out = LoopClosure(np.asarray(poses, dtype=np.float64).copy())
     tried: list[tuple[int, int]] = []
     accepted: list[LoopResult] = []
+    pending: list[LoopResult] = []  # registered, found inconsistent: judged again on the next poses
 
     def reject(reason: str, n: int = 1) -> None:
         out.rejected[reason] = out.rejected.get(reason, 0) + n
 
     for _ in range(config.rounds):
         cands = position_candidates(out.poses, config, tried)
-        if not cands:
+        if not cands and not pending:
             break
         out.rounds += 1
         out.candidates += len(cands)
@@ -333,18 +363,21 @@ def close_loops(
         for r in results:
             if not r.accepted:
                 reject(r.reason)
-        new = [r for r in results if r.accepted]
+        new = [r for r in results if r.accepted] + pending
         if not new:
             break
         tg = time.perf_counter()
-        solved, accepted, rejected = solve_with_loops(out.poses, edges, accepted, new, config,
-                                                      point_sigma=point_sigma, graph_iterations=graph_iterations)
+        solved, accepted, rejected, pending = solve_with_loops(
+            out.poses, edges, accepted, new, config, point_sigma=point_sigma, graph_iterations=graph_iterations)
         out.graph_seconds += time.perf_counter() - tg
         for reason, n in rejected.items():
-            reject(reason, n)
+            if reason != "inconsistent":  # counted once, at the end, if they stay so
+                reject(reason, n)
         if solved is None:
             break
         out.poses = solved
+    if pending:
+        reject("inconsistent", len(pending))
     out.loops = accepted
     out.seconds = time.perf_counter() - t0
     return out

@@ -28,7 +28,8 @@ COLUMNS: dict[str, str] = {
     "rmse_m": "inlier RMSE of those matches, m",
     "correspondences": "number of those matches",
     "weakest": "smallest eigenvalue of the per-point translation information, 0 to 1/3 (0: a free direction)",
-    "weak_x": "the weakest direction in the scan's LiDAR frame, x component (unit vector, sign arbitrary)",
+    "weak_x": "the weakest direction, x component (unit vector, sign arbitrary), in the LiDAR frame of the scan "
+              "before it, whose normals were matched",
     "weak_y": "its y component",
     "weak_z": "its z component",
     "weak": "1 when the scan is weakly registered: not registered, or weakest under the threshold",

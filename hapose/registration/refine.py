@@ -205,7 +205,8 @@ def refine_trajectory(
     """Refine a drive's trajectory; see the module docstring.
 
     Args:
-        load_rows: ``load_rows(i)`` -> scan i's rows ``(N, >=6)`` x y z nx ny nz ... (LiDAR frame).
+        load_rows: ``load_rows(i)`` -> scan i's rows ``(N, >=6)`` x y z nx ny nz ... (LiDAR frame);
+            loop closure calls it from several threads at once (rows held in memory are safe).
         num_scans: F.
         init_poses: ``(F, 4, 4)`` ``T_velo0_veloi``, the initial trajectory (``init="poses"``);
             ignored with ``init="constant-velocity"``.

@@ -50,12 +50,16 @@ def write_quality(path: str | Path, columns: Mapping[str, np.ndarray]) -> Path:
     return write_text_atomic(Path(path), buf.getvalue())
 
 
-def read_quality(path: str | Path) -> dict[str, np.ndarray]:
+def read_quality(path: str | Path, required: tuple[str, ...] = ("frame",)) -> dict[str, np.ndarray]:
     """A quality table back: numeric columns as float (empty fields NaN) or int arrays, the
     others as str arrays.
 
+    Args:
+        required: the columns it must hold.
+
     Raises:
-        OutputError: the file is missing or is not such a table (one line naming it).
+        OutputError: the file is missing or is not such a table, or lacks a required column
+            (one line naming it).
     """
     path = Path(path)
     try:
@@ -64,6 +68,10 @@ def read_quality(path: str | Path) -> dict[str, np.ndarray]:
         raise OutputError(f"{path} cannot be read ({exc}); expected a quality table hapose predict wrote") from None
     if not rows or "frame" not in rows[0] or any(len(r) != len(rows[0]) for r in rows[1:]):
         raise OutputError(f"{path} is not a quality table: expected a header with 'frame' and rows of as many fields")
+    missing = [c for c in required if c not in rows[0]]
+    if missing:
+        raise OutputError(f"{path} has no column {missing[0]}; expected the columns hapose predict --refine icp "
+                          f"writes ({', '.join(required)} among them)")
     out: dict[str, np.ndarray] = {}
     for k, name in enumerate(rows[0]):
         values = [r[k] for r in rows[1:]]

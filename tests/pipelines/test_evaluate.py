@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from drives import chain
 
-from hapose.errors import ConfigError, DatasetNotFoundError, InvalidDatasetError
+from hapose.errors import ConfigError, DatasetNotFoundError, InvalidDatasetError, OutputError
 from hapose.eval import evaluate_sequence
 from hapose.pipelines.evaluate import run_evaluate, select_sequences
 from hapose.trajectories import write_kitti_poses, write_tum_poses
@@ -78,10 +78,21 @@ def test_a_refined_runs_quality_is_plotted_along_the_drive(dirs, tmp_path):
                    fitness=np.linspace(1.0, 0.4, n), weakest=np.linspace(0.3, 0.0, n),
                    weak=(np.arange(n) > 50).astype(int), loop=(np.arange(n) < 10).astype(int))
     write_quality(est / "00.quality.csv", quality)
+    # a quality file in a folder whose run.json records no refinement of 00 is not that trajectory's
+    run_evaluate(root, est, plots_dir=tmp_path / "none")
+    assert "00_quality.png" not in [p.name for p in (tmp_path / "none").iterdir()]
+    (est / "run.json").write_text(json.dumps({"sequences": {"00": {"refine": {"pairs": 59}}}}))
     report = run_evaluate(root, est, plots_dir=tmp_path / "plots")
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == [
         "00_errors.png", "00_quality.png", "00_top.png", "05_errors.png", "05_top.png"]
     assert str(tmp_path / "plots" / "00_quality.png") in report.plot_paths
+    # a quality file without a column the plot draws is one line naming it
+    del quality["loop"]
+    write_quality(est / "00.quality.csv", quality)
+    with pytest.raises(OutputError) as exc:
+        run_evaluate(root, est, plots_dir=tmp_path / "plots")
+    assert str(exc.value) == (f"{est / '00.quality.csv'} has no column loop; expected the columns hapose predict "
+                              "--refine icp writes (frame, guess, fitness, weakest, weak, loop among them)")
 
 
 def test_bad_run_json_is_ignored(dirs):

@@ -318,6 +318,12 @@ def test_predict_config_from_a_file_options_and_set(tmp_path):
     assert predict_config(refine="icp", loops="on").refine.loops.enabled
     assert predict_config(refine="icp").refine.loops.enabled  # on by default
     assert not predict_config(set_options=["refine.loops.enabled=false"]).refine.loops.enabled
+    # a --set key under refine turns the refinement on, so --loops applies to it
+    assert not predict_config(set_options=["refine.max_distance=0.8"], loops="off").refine.loops.enabled
+    # a file whose refine: is not a mapping is its own line, with --loops as without
+    (tmp_path / "s.yaml").write_text("predict:\n  refine: icp\n")
+    with pytest.raises(ConfigError, match="^" + str(tmp_path / "s.yaml")):
+        predict_config(config_file=tmp_path / "s.yaml", loops="off")
     for kwargs, line in (({"loops": "off"}, "--loops off sets the refinement's loop closure: give --refine icp too"),
                          ({"refine": "icp", "loops": "yes"}, "--loops 'yes': expected on or off")):
         with pytest.raises(ConfigError) as exc:

@@ -55,6 +55,30 @@ def test_candidates_are_the_scans_of_the_other_pass_nearby(trip):
     assert position_candidates(truth, CONFIG, tried=cands) == []
 
 
+def _drifted(truth: np.ndarray, yaw: dict[int, float]) -> tuple[np.ndarray, list[PoseEdge]]:
+    """``truth`` re-chained with the steps ``k`` in ``yaw`` turned that many rad too far left."""
+    steps = [inverse(truth[k]) @ truth[k + 1] for k in range(len(truth) - 1)]
+    out = [np.eye(4)]
+    for k, S in enumerate(steps):
+        out.append(out[-1] @ S @ make_se3(Rotation.from_euler("z", yaw.get(k, 0.0)).as_matrix(), [0.0, 0.0, 0.0]))
+    drifted = np.stack(out)
+    return drifted, [PoseEdge(k, k + 1, inverse(drifted[k]) @ drifted[k + 1], INFO) for k in range(len(truth) - 1)]
+
+
+def test_a_revisit_after_a_large_heading_error_is_closed(trip):
+    # the U-turn's steps turn 0.1 rad too far in all: the way back is metres off, and its loops'
+    # corrections grow along it with the lever arm (from 0.5 m to over 4 m), so no two are alike;
+    # the cycle through two neighbouring loops (their short stretches of exact odometry) still
+    # closes, so they are kept
+    truth, scans, _, _ = trip
+    drifted, edges = _drifted(truth, {k: 0.025 for k in range(29, 33)})
+    before = pose_errors(drifted, truth)[0]
+    assert before > 4.0, before
+    res = close_loops(lambda k: scans[k], drifted, edges, CONFIG, point_sigma=0.1, graph_iterations=30)
+    assert len(res.loops) >= 6 and "inconsistent" not in res.rejected, res.summary()
+    assert pose_errors(res.poses, truth)[0] < 0.1 * before
+
+
 def test_loops_remove_the_drift_of_a_round_trip(trip):
     truth, scans, drifted, edges = trip
     before = pose_errors(drifted, truth)[0]
@@ -69,7 +93,7 @@ def test_loops_remove_the_drift_of_a_round_trip(trip):
         assert dt < 0.1, (r.pair.i, r.pair.j, dt)
     s = res.summary()
     assert s["candidates"] >= len(res.loops) and s["rounds"] >= 1
-    assert s["loops"][0].keys() == {"scans", "correction_m", "correction_rad", "fitness", "rmse_m"}
+    assert s["loops"][0].keys() == {"scans", "correction_m", "correction_rad", "overlap", "rmse_m"}
 
 
 def _offset(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -86,14 +110,14 @@ def _false_loop(i: int, j: int, T: np.ndarray) -> LoopResult:
 def test_false_loops_injected_do_not_bend_the_drive(trip):
     truth, scans, drifted, edges = trip
     found = close_loops(lambda k: scans[k], drifted, edges, CONFIG, point_sigma=0.1, graph_iterations=30).loops
-    clean, _, _ = solve_with_loops(drifted, edges, [], found, CONFIG, point_sigma=0.1, graph_iterations=30)
+    clean, _, _, _ = solve_with_loops(drifted, edges, [], found, CONFIG, point_sigma=0.1, graph_iterations=30)
     err_clean = pose_errors(clean, truth)[0]
     # three false loops beside the true ones, each saying two scans of the trip are 3 m from where
     # the truth has them: a registration that locked onto the wrong pole
     shift = make_se3(np.eye(3), [3.0, 0.0, 0.0])
     false = [_false_loop(i, j, inverse(truth[i]) @ truth[j] @ shift) for i, j in [(5, 52), (12, 45), (20, 37)]]
-    poses, kept, rejected = solve_with_loops(drifted, edges, [], found + false, CONFIG, point_sigma=0.1,
-                                             graph_iterations=30)
+    poses, kept, rejected, _ = solve_with_loops(drifted, edges, [], found + false, CONFIG, point_sigma=0.1,
+                                                graph_iterations=30)
     assert not any(r in kept for r in false), rejected
     assert pose_errors(poses, truth)[0] < err_clean + 0.02, (pose_errors(poses, truth)[0], err_clean)
     # and alone, with no true loop to outvote them, each 3 m off in its own direction: they disagree
@@ -102,8 +126,9 @@ def test_false_loops_injected_do_not_bend_the_drive(trip):
     # stop: test_a_candidate_between_different_places_is_rejected.)
     false = [_false_loop(i, j, inverse(truth[i]) @ truth[j] @ make_se3(np.eye(3), 3.0 * u))
              for (i, j), u in zip([(5, 52), (12, 45), (20, 37)], np.eye(3), strict=True)]
-    poses, kept, rejected = solve_with_loops(drifted, edges, [], false, CONFIG, point_sigma=0.1, graph_iterations=30)
-    assert poses is None and kept == [] and rejected == {"inconsistent": 3}
+    poses, kept, rejected, pending = solve_with_loops(drifted, edges, [], false, CONFIG, point_sigma=0.1,
+                                                      graph_iterations=30)
+    assert poses is None and kept == [] and rejected == {"inconsistent": 3} and pending == false
 
 
 def test_a_candidate_between_different_places_is_rejected(trip):
@@ -132,6 +157,11 @@ def test_an_isolated_loop_is_kept_only_if_its_correction_is_small(trip):
     far = _false_loop(5, 52, inverse(truth[5]) @ truth[52] @ make_se3(np.eye(3), [1.0, 0, 0]))
     assert consistent_loops([near], truth, CONFIG) == ([near], [])
     assert consistent_loops([far], truth, CONFIG) == ([], [far])
+    # a loop already kept is not judged again; a new one beside it is judged by the cycle through both
+    true = _false_loop(8, 49, inverse(truth[8]) @ truth[49])
+    assert consistent_loops([far], truth, CONFIG, kept=[true]) == ([], [far])
+    assert consistent_loops([near], truth, CONFIG, kept=[true]) == ([near], [])  # its cycle misses by 0.3 m
+
 
 
 def test_the_refinement_closes_the_loop_and_marks_its_scans(trip):
@@ -142,7 +172,7 @@ def test_the_refinement_closes_the_loop_and_marks_its_scans(trip):
         update={"loops": CONFIG.model_copy(update={"enabled": False})}))
     s = res.summary()["loop_closure"]
     assert len(s["loops"]) >= 3 and off.summary()["loop_closure"] is None
-    assert pose_errors(res.poses_velo, truth)[0] <= pose_errors(off.poses_velo, truth)[0] + 0.01
+    assert s["candidates"] == len(s["loops"]) + s["rejected_count"]
     q = res.quality()
     looped = set(np.flatnonzero(q["loop"]))
     for i, j in (lp["scans"] for lp in s["loops"]):

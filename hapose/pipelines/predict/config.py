@@ -136,23 +136,24 @@ def predict_config(options: dict[str, Any] | None = None, *, refine: str | None 
         data[key] = check_stitch(value) if key == "stitch" else value
     if refine is not None:
         data["refine"] = None if refine == "none" else (data.get("refine") or {})
-    if loops is not None:
-        if loops not in ("on", "off"):
-            raise ConfigError(f"--loops {loops!r}: expected on or off")
-        if data.get("refine") is None:
-            raise ConfigError(f"--loops {loops} sets the refinement's loop closure: give --refine icp too")
-        data["refine"] = {**data["refine"], "loops": {**(data["refine"].get("loops") or {}), "enabled": loops == "on"}}
+    if loops is not None and loops not in ("on", "off"):
+        raise ConfigError(f"--loops {loops!r}: expected on or off")
     parsed = parse_set_options(list(set_options), PredictConfig)
     try:
         config = PredictConfig.model_validate(data)
     except ValidationError as exc:
         raise validation_error(source, exc) from None
-    if not parsed:
-        return config
-    try:
-        return PredictConfig.model_validate(apply_set_options(data, parsed))
-    except ValidationError as exc:
-        raise set_option_error(list(set_options), exc) from None
+    if parsed:
+        try:
+            config = PredictConfig.model_validate(apply_set_options(data, parsed))
+        except ValidationError as exc:
+            raise set_option_error(list(set_options), exc) from None
+    if loops is not None:  # over the file's and --set's: the command line's own option
+        if config.refine is None:
+            raise ConfigError(f"--loops {loops} sets the refinement's loop closure: give --refine icp too")
+        closure = config.refine.loops.model_copy(update={"enabled": loops == "on"})
+        config = config.model_copy(update={"refine": config.refine.model_copy(update={"loops": closure})})
+    return config
 
 
 def _predict_section(path: Path) -> dict[str, Any]:

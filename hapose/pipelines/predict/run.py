@@ -179,7 +179,14 @@ def predict_sequence(engine: InferenceEngine, store: PoseStore, seq: StoredSeque
         figures["refine"]["ground"] = seq.has_ground
         quality = sequence_quality(refined.quality(), valid, frame_ids)
         weak = weak_scans(quality)
+        # run.json names scans by frame, as XX.quality.csv does (the refinement numbers the valid scans 0..)
+        frames = frame_ids[valid]
         figures["refine"]["weak_scans"] = weak
+        figures["refine"]["pairs_dropped"] = [[int(frames[i]), int(frames[j])]
+                                              for i, j in figures["refine"]["pairs_dropped"]]
+        if figures["refine"]["loop_closure"] is not None:
+            for lp in figures["refine"]["loop_closure"]["loops"]:
+                lp["scans"] = [int(frames[k]) for k in lp["scans"]]
         if weak:
             logger.info("sequence %s: %d scans weakly registered: %s (%s)", seq.name, len(weak), ranges(weak),
                         quality_file_name(seq.name))
