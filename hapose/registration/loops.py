@@ -24,7 +24,7 @@ alike. After the drive's first pose graph (:mod:`.refine`), loop closure
    candidates, and re-registering them from better guesses closes more of the revisit.
 
 A wrong loop must not bend the drive: the verification, the consistency check and the robust
-kernel each stand in its way (tests/registration/test_loops.py injects false loops).
+kernel each stand in its way (tests/registration/test_loop_closure.py injects false loops).
 """
 
 from __future__ import annotations
