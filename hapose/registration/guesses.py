@@ -10,7 +10,9 @@ constant-velocity step yet (the drive's first pair) are the other guesses tried,
 a guess already tried dropped. The result kept is the one that registers best
 (:func:`score`: accepted first, then fitness and inlier RMSE, with a penalty for disagreeing with
 the constant-velocity step that decides between the positions a corridor leaves free); where no
-guess registers, the first guess stays, as a weak edge.
+guess registers, each is registered again coarse then fine (a wider basin: a first window of a
+low scan rate can have every guess metres off), and where none registers even so, the first guess
+stays, as a weak edge.
 
 ICP from a guess metres off can converge to a wrong place that still registers well (fitness
 0.78 for a step 3 m off on a simulated street), so a guess outside the basin is tried against
@@ -110,6 +112,7 @@ def choose_step(
     velocity: np.ndarray | None,
     policy: GuessPolicy,
     register: Callable[[np.ndarray], PairResult],
+    register_coarse: Callable[[np.ndarray], PairResult] | None = None,
 ) -> StepChoice:
     """The registration a consecutive pair keeps.
 
@@ -119,6 +122,9 @@ def choose_step(
             drive's first pair.
         policy: when to try the others and how to choose.
         register: ``register(T_guess)`` -> the pair registered from another guess.
+        register_coarse: ``register_coarse(T_guess)`` -> the pair registered coarse then fine
+            from a guess, with a wider basin: tried from each guess, in order, where none of them
+            registered at all; None: not tried.
 
     Returns:
         The :class:`StepChoice`: the first guess's where no other guess registers better, and
@@ -141,4 +147,13 @@ def choose_step(
         s = score(p, velocity, policy)
         if p.accepted and s > best_score + (MARGIN if best is first else 0.0):
             best, best_name, best_score = p, name, s
+    if not best.accepted and register_coarse is not None:
+        # no guess within ICP's basin: each again with a wider one, the best that registers kept
+        names = list(tried)
+        for name, T in zip(names, tried_T, strict=True):
+            p = register_coarse(T)
+            tried.append(f"{name} (coarse)")
+            s = score(p, velocity, policy)
+            if p.accepted and (not best.accepted or s > best_score):
+                best, best_name, best_score = p, name, s
     return StepChoice(best, best_name, tuple(tried))

@@ -94,6 +94,14 @@ class RefineConfig(StrictModel):
     basin_rad: float = Field(0.05, gt=0, description="rad: the same for rotation")
     duplicate_m: float = Field(0.1, ge=0, description="m: a guess this close to one already tried is not tried again")
     duplicate_rad: float = Field(0.01, ge=0, description="rad: the same for rotation")
+    coarse_distance: float = Field(
+        3.0, ge=0,
+        description="m: where no guess of a consecutive pair registers, each is registered again from a coarse ICP "
+                    "at this correspondence distance first (its correction up to coarse_correction_m); 0: not",
+    )
+    coarse_correction_m: float = Field(
+        5.0, gt=0, description="m: how far that coarse stage may move a guess at most"
+    )
     weak_eigenvalue: float = Field(
         0.01, ge=0, le=1 / 3,
         description="a scan whose registration constrains some direction less than this (the smallest eigenvalue of "
@@ -262,12 +270,24 @@ def refine_trajectory(
                 def register(T: np.ndarray, i: int = i) -> PairResult:
                     return register_pair(i, i + 1, clouds(i), clouds(i + 1), T, **kw)
 
+                def register_coarse(T: np.ndarray, i: int = i) -> PairResult:
+                    c = register_pair(i, i + 1, clouds(i), clouds(i + 1), T, **{
+                        **kw, "max_distance": config.coarse_distance, "min_fitness": 0.0,
+                        "max_correction": (config.coarse_correction_m, config.max_correction_rad)})
+                    if not c.accepted:
+                        return c
+                    p = register_pair(i, i + 1, clouds(i), clouds(i + 1), c.T_i_j, **kw)
+                    # its guess is the one it started from: the drive's weak edge, if it fails, is that guess
+                    return PairResult(p.i, p.j, p.T_i_j, T, p.information, p.fitness, p.rmse, p.correspondences,
+                                      p.accepted, c.seconds + p.seconds)
+
                 if firsts is not None:
                     first, name = firsts[n].result(), poses_name
                 else:
                     first = register(np.eye(4) if velocity is None else velocity)
                     name = "identity" if velocity is None else "constant-velocity"
-                choices.append(choose_step(first, name, velocity, policy, register))
+                choices.append(choose_step(first, name, velocity, policy, register,
+                                           register_coarse if config.coarse_distance else None))
             if on_pairs is not None:
                 on_pairs(len(idx))
             # 2. the pairs further apart whose scans are all loaded now, seeded by the refined steps

@@ -83,8 +83,9 @@ def test_a_run_where_no_guess_registers_stays_connected():
     assert s["weak_scans"] == list(range(1, 12))
     assert s["guesses_won"] == {"poses": 11}
     # the identity was tried where the first failed; constant velocity never: on a steady drive it is
-    # the first guess again (the previous step kept its guess), a near-duplicate
-    assert s["guesses_tried"] == {"poses": 11, "identity": 11}
+    # the first guess again (the previous step kept its guess), a near-duplicate; then both again
+    # with a coarse stage first, which does not register 30 points either
+    assert s["guesses_tried"] == {"poses": 11, "identity": 11, "poses (coarse)": 11, "identity (coarse)": 11}
     q = res.quality()
     assert q["registered"].tolist() == [1] + [0] * 11 and q["weak"].tolist() == [0] + [1] * 11
 
@@ -124,3 +125,18 @@ def test_the_rules_of_the_choice():
     # the drive's first pair has no constant velocity: the identity only
     c = choose_step(low, "network", None, POLICY, lambda T: _pair(T, T, 0.8))
     assert c.tried == ("network", "identity") and c.guess == "identity"
+
+
+def test_a_first_step_out_of_every_basin_is_found_by_the_coarse_stage():
+    # 4 m a step (a low scan rate at speed): the identity is 4 m off, the network's first step 3 m
+    # the other way, and the drive's first pair has no constant velocity
+    poses, scans = drive(8, np.random.default_rng(9), step=4.0, yaw=0.0)
+    truth = np.einsum("ab,kbc->kac", inverse(poses[0]), poses)
+    start = _spoiled(truth, {1}, offset=(0.0, 3.0, 0.0))
+    without = refine_trajectory(lambda k: scans[k], len(scans), start,
+                                RefineConfig(threads=1, offsets=(1,), coarse_distance=0.0))
+    assert not without.steps[0].pair.accepted  # neither guess registered: the network's step stays
+    res = refine_trajectory(lambda k: scans[k], len(scans), start, RefineConfig(threads=1, offsets=(1,)))
+    first = res.steps[0]
+    assert first.pair.accepted and first.tried[-2:] == ("poses (coarse)", "identity (coarse)"), first.tried
+    assert pose_errors(res.poses_velo[:2], truth[:2])[0] < 0.05 < pose_errors(without.poses_velo[:2], truth[:2])[0]
