@@ -173,6 +173,10 @@ def main() -> None:
                     help="multiway at voxel 0.05 on the real windows at stride 1")
     ap.add_argument("--baselines", action=argparse.BooleanOptionalAction, default=True,
                     help="kiss-icp and multiway beside hapose (--no-baselines: hapose's methods only)")
+    ap.add_argument("--refine-methods", nargs="+", default=[m for m in METHODS if m.startswith("refine/")],
+                    help="the refinement's methods to run (default all)")
+    ap.add_argument("--data", nargs="+", default=["real", "sim"], choices=["real", "sim"],
+                    help="the windowed drives to run on (default both)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
@@ -191,7 +195,7 @@ def main() -> None:
     data = _prepare(args)
     warm_up = _warm_up(run, data["real"])
     rows = []
-    for key in ("real", "sim"):
+    for key in args.data:
         root, store, names = data[key]
         pstore = PoseStore(store)
         raws = {s.name: s for s in open_kitti(root, names)}
@@ -212,9 +216,12 @@ def main() -> None:
                                        ("refine/network", est["network"], "poses"),
                                        ("refine/robust", est["network"], "poses"),
                                        ("refine/spoiled", spoiled(est["network"], run.window, stride), "poses")):
-                    est[m], out[m], _ = run.refine(inputs, start, init, robust=m in ("refine/robust", "refine/spoiled"))
+                    if m in args.refine_methods:
+                        est[m], out[m], _ = run.refine(inputs, start, init,
+                                                       robust=m in ("refine/robust", "refine/spoiled"))
                 for m in ("refine/network", "refine/robust", "refine/spoiled"):
-                    out[m] += out["network"]  # the method's cost: the network, then ICP
+                    if m in out:
+                        out[m] += out["network"]  # the method's cost: the network, then ICP
                 methods = ["kiss-icp", "multiway-0.5"] + (
                     ["multiway-0.05"] if key == "real" and stride == 1 and args.paper_multiway else [])
                 methods = methods if args.baselines else []
