@@ -1,10 +1,10 @@
 """Point-to-plane ICP of one pair of stored scans from an initial guess (Open3D).
 
 The scans come from the store as preprocessing left them: voxel-downsampled, ground removed,
-with their normals (x y z nx ny nz ... rows), so no per-scan preparation is left to do. There is
-one stage at one correspondence distance: the guess (the network's, or the composed refined
-steps) is expected to be close, which is what makes a coarse stage and an all-pairs search
-unnecessary.
+with their normals (x y z nx ny nz ... rows), so no per-scan preparation is left to do. One call
+is one stage at one correspondence distance: the guess (the network's, or the composed refined
+steps) is expected to be close, which makes an all-pairs search unnecessary. Where it is not,
+the caller runs a coarse stage first (:mod:`.guesses`, :mod:`.loops`).
 """
 
 from __future__ import annotations

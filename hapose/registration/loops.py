@@ -148,7 +148,7 @@ def position_candidates(poses: np.ndarray, config: LoopConfig,
         if not len(near):
             continue
         path = s[j] - s[near]
-        radius = np.minimum(config.radius_m + config.drift * path, config.max_radius_m)
+        radius = drift_radius(path, config)
         dist = np.linalg.norm(P[near] - P[j], axis=1)
         ok = (near <= j - config.min_separation) & (path >= config.min_path_m) & (dist <= radius)
         near, dist = near[ok], dist[ok]
@@ -179,9 +179,10 @@ def local_map(load_rows: Callable[[int], np.ndarray], poses: np.ndarray, centre:
     return cloud
 
 
-def drift_radius(path_m: float, config: LoopConfig) -> float:
-    """How far (m) a loop's correction may be: the candidates' radius at that path length."""
-    return min(config.radius_m + config.drift * path_m, config.max_radius_m)
+def drift_radius(path_m: Any, config: LoopConfig) -> Any:
+    """How far (m) a loop's correction may be, and a candidate's two scans apart: ``radius_m``
+    plus ``drift`` of the path between them (m; a float or an array), at most ``max_radius_m``."""
+    return np.minimum(config.radius_m + config.drift * path_m, config.max_radius_m)
 
 
 def verify_loop(i: int, j: int, map_i: Any, map_j: Any, guess: np.ndarray, path_m: float,

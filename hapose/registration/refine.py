@@ -67,7 +67,9 @@ class RefineConfig(StrictModel):
                     "of each offset span a scan; 0: every scan",
     )
     max_distance: float = Field(
-        1.0, gt=0, description="ICP correspondence distance (m) of the consecutive pairs; one stage, no coarse one"
+        1.0, gt=0,
+        description="ICP correspondence distance (m) of the consecutive pairs; a coarse stage only where no guess "
+                    "registers (coarse_distance)"
     )
     far_distance: float = Field(
         0.5, gt=0, description="the same for the pairs further apart, which start from the refined steps"
